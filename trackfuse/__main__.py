@@ -1,0 +1,5 @@
+import sys
+
+from trackfuse.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""Subcommands of the `trackfuse` command line (one module each, see trackfuse/cli.py)."""
