@@ -1,5 +1,31 @@
-"""Cost matrices, the one assignment solver, and camera-track <-> phone matching."""
+"""Cost matrices, the assignment solver, and camera-track <-> phone matching."""
 
 from trackfuse.association.assignment import linear_assignment
+from trackfuse.association.costs import (
+    CombinedCost,
+    TermCost,
+    combine_costs,
+    motion_cost,
+    range_cost,
+    rssi_cost,
+    turn_cost,
+)
+from trackfuse.association.geometry import PinholeCamera, ground_positions, track_range
+from trackfuse.association.matcher import MatcherConfig, PhoneMatcher, phone_frame_from_arrays
 
-__all__ = ["linear_assignment"]
+__all__ = [
+    "CombinedCost",
+    "MatcherConfig",
+    "PhoneMatcher",
+    "PinholeCamera",
+    "TermCost",
+    "combine_costs",
+    "ground_positions",
+    "linear_assignment",
+    "motion_cost",
+    "phone_frame_from_arrays",
+    "range_cost",
+    "rssi_cost",
+    "track_range",
+    "turn_cost",
+]

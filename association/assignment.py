@@ -6,6 +6,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 
+
 def linear_assignment(
     cost: ArrayLike, thresh: float = np.inf
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:

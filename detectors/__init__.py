@@ -1,0 +1,54 @@
+"""Camera frames -> per-frame `Detections`: detection files, OpenCV detectors, depth.
+
+Every detector follows the `Detector` protocol, `detect(frame, frame_index) -> Detections`;
+`make_detector("file" | "file:PATH" | "mog2" | "hog" | "onnx:PATH", sequence, depth=...)`
+builds one from the command line's spec.
+"""
+
+from trackfuse.detectors.base import PERSON_CLASS, Detector, as_bgr_uint8, nms
+from trackfuse.detectors.depth import (
+    PERSON_HEIGHT_M,
+    ChainedDepth,
+    DepthEstimator,
+    DepthMapDepth,
+    GroundPlaneDepth,
+    HeightPriorDepth,
+    WithDepth,
+)
+from trackfuse.detectors.factory import (
+    DEPTH_SPECS,
+    DETECTOR_SPECS,
+    make_depth_estimator,
+    make_detector,
+)
+from trackfuse.detectors.files import FileDetector
+from trackfuse.detectors.hog import HOGConfig, HOGDetector
+from trackfuse.detectors.mog2 import MOG2Config, MOG2Detector
+from trackfuse.detectors.onnx import ONNXConfig, ONNXDetector, decode_yolo, letterbox
+
+__all__ = [
+    "DEPTH_SPECS",
+    "DETECTOR_SPECS",
+    "PERSON_CLASS",
+    "PERSON_HEIGHT_M",
+    "ChainedDepth",
+    "DepthEstimator",
+    "DepthMapDepth",
+    "Detector",
+    "FileDetector",
+    "GroundPlaneDepth",
+    "HOGConfig",
+    "HOGDetector",
+    "HeightPriorDepth",
+    "MOG2Config",
+    "MOG2Detector",
+    "ONNXConfig",
+    "ONNXDetector",
+    "WithDepth",
+    "as_bgr_uint8",
+    "decode_yolo",
+    "letterbox",
+    "make_depth_estimator",
+    "make_detector",
+    "nms",
+]

@@ -1,0 +1,580 @@
+"""Camera-track <-> phone matching over time (ViTag-style windows, plus memory).
+
+Every frame, `PhoneMatcher.update`:
+1. turns the tracks' layouts into ranges from the camera and ground-plane positions
+   (association.geometry; only frames the camera saw count as evidence),
+2. computes the cost terms of association.costs over the last `window_frames` frames for
+   all track x phone pairs at once (range vs FTM, starts/stops vs gait energy, turns vs the
+   phone's heading change, RSSI vs range),
+3. adds each pair's log-likelihood-ratio score to a decaying evidence total,
+4. assigns phones to tracks by one Hungarian assignment (association.assignment) over the
+   evidence, where leaving a track or a phone unmatched has an explicit cost (passers-by have
+   no phone; a hidden person's phone has no track), an established pair gets a hysteresis
+   bonus, and a pair whose current window is clearly wrong is gated out.
+
+`reidentify` answers, for tracks that just started, whether their evidence points to a phone
+whose previous track was lost; such a new track is the old one coming back.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from trackfuse.association import costs as C
+from trackfuse.association import geometry as geo
+from trackfuse.association import imu_features as imf
+from trackfuse.association.assignment import linear_assignment
+
+from trackfuse.channels import N_FTM, N_IMU
+from trackfuse.types import PhoneFrame, State
+
+if TYPE_CHECKING:  # the tracker imports this package: no runtime import back
+    from trackfuse.tracker import ReidCandidates, TrackSnapshot
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True, kw_only=True)
+class MatcherConfig:
+    """Phone matcher settings.
+
+    Attributes:
+        window_frames: W, frames per cost window (ViTag uses 10). Longer windows separate
+            people at similar ranges better but follow changes of owner later.
+        evidence_half_life_s: seconds for a pair's accumulated evidence to halve. Longer
+            resists noisy windows and occlusions better, but a wrong early match takes longer
+            to undo. 0 makes every frame's decision from its window alone (ViTag): the
+            evidence is then the window's total score (set accept_score and hysteresis to 0
+            for ViTag's plain per-window Hungarian).
+        accept_score: evidence (log-likelihood-ratio units, about one good frame each) a new
+            pair needs; this is the cost of leaving a track or phone unmatched. Raising it
+            gives fewer wrong matches and a later first match.
+        hysteresis: evidence bonus for the pair already matched; another track must beat it
+            by this much to take the phone. Raising it means fewer flips, slower correction.
+        gate_cost: a pair whose current window's combined mean loss exceeds this (with at
+            least `gate_min_frames` weighted frames of evidence) may not pair this frame, whatever its
+            history. Lowering it releases wrong pairs faster but lets noise break true ones.
+        gate_min_frames: see gate_cost.
+        reid_score: evidence a new track needs for `reidentify` to hand it a lost track's id.
+        motion_window_s: seconds for gait energy, the ground-speed baseline and the heading
+            change lag (about two steps).
+        weight_range, weight_motion, weight_turn, weight_rssi: relative term weights
+            (0 switches a term off).
+        receiver_height_m: height of the FTM receiver above the ground when it is not at the
+            camera centre but on its vertical (needs the camera height); None: at the camera.
+        forget_after_s: buffers and evidence of tracks and phones unseen this long are dropped
+            (lost-track memory for re-identification is kept separately).
+    """
+
+    window_frames: int = 10
+    evidence_half_life_s: float = 3.0
+    accept_score: float = 3.0
+    hysteresis: float = 3.0
+    gate_cost: float = 3.0
+    gate_min_frames: int = 3
+    reid_score: float = 3.0
+    motion_window_s: float = 1.0
+    weight_range: float = C.DEFAULT_WEIGHTS["range"]
+    weight_motion: float = C.DEFAULT_WEIGHTS["motion"]
+    weight_turn: float = C.DEFAULT_WEIGHTS["turn"]
+    weight_rssi: float = C.DEFAULT_WEIGHTS["rssi"]
+    receiver_height_m: float | None = None
+    forget_after_s: float = 600.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.window_frames, int) and 1 <= self.window_frames <= 1000):
+            raise ValueError(f"window_frames must be an int in [1, 1000], got {self.window_frames}")
+        if not (isinstance(self.gate_min_frames, int) and self.gate_min_frames >= 1):
+            raise ValueError(f"gate_min_frames must be an int >= 1, got {self.gate_min_frames}")
+        for name in ("evidence_half_life_s", "accept_score", "hysteresis", "reid_score"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v}")
+        for name in ("gate_cost", "motion_window_s", "forget_after_s"):
+            v = getattr(self, name)
+            if not v > 0:
+                raise ValueError(f"{name} must be > 0, got {v}")
+        if self.receiver_height_m is not None and not (
+            math.isfinite(self.receiver_height_m) and self.receiver_height_m >= 0
+        ):
+            raise ValueError(
+                f"receiver_height_m must be >= 0 or None, got {self.receiver_height_m}"
+            )
+        for name in ("weight_range", "weight_motion", "weight_turn", "weight_rssi"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v}")
+
+    @property
+    def weights(self) -> dict[str, float]:
+        return {
+            "range": self.weight_range,
+            "motion": self.weight_motion,
+            "turn": self.weight_turn,
+            "rssi": self.weight_rssi,
+        }
+
+
+def phone_frame_from_arrays(
+    t: float,
+    ids: ArrayLike,
+    imu: ArrayLike,
+    ftm: ArrayLike,
+    rssi: ArrayLike,
+    wifi_age: ArrayLike | None = None,
+) -> PhoneFrame:
+    """Build a PhoneFrame from raw per-reading arrays, merging duplicate phone ids.
+
+    PhoneFrame rejects duplicate ids; raw feeds can repeat a phone within one frame. Rows of
+    one id are merged by the NaN-ignoring mean of each channel (the smallest age for
+    `wifi_age`), with a warning naming the ids.
+
+    Args:
+        t: seconds. ids (R,), imu (R, 19), ftm (R, 2), rssi (R,), wifi_age (R,) or None.
+    """
+    ids_a = np.asarray(ids, dtype=str).reshape(-1)
+    r = len(ids_a)
+    imu_a = np.asarray(imu, dtype=np.float64).reshape(r, N_IMU)
+    ftm_a = np.asarray(ftm, dtype=np.float64).reshape(r, N_FTM)
+    rssi_a = np.asarray(rssi, dtype=np.float64).reshape(r)
+    age_a = np.zeros(r) if wifi_age is None else np.asarray(wifi_age, dtype=np.float64).reshape(r)
+    uniq, inverse, counts = np.unique(ids_a, return_inverse=True, return_counts=True)
+    if len(uniq) == r:
+        return PhoneFrame(t, ids_a, imu_a, ftm_a, rssi_a, age_a)
+    warnings.warn(
+        f"duplicate phone ids in one frame at t={t:g}: {uniq[counts > 1].tolist()}; "
+        "merging their readings by the mean",
+        stacklevel=2,
+    )
+    vals = np.concatenate([imu_a, ftm_a, rssi_a[:, None]], axis=1)
+    ok = np.isfinite(vals)
+    s = np.zeros((len(uniq), vals.shape[1]))
+    n = np.zeros_like(s)
+    np.add.at(s, inverse, np.where(ok, vals, 0.0))
+    np.add.at(n, inverse, ok)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        merged = np.where(n > 0, s / np.maximum(n, 1), np.nan)
+    age = np.full(len(uniq), np.inf)
+    np.minimum.at(age, inverse, np.where(np.isfinite(age_a), age_a, np.inf))
+    age[~np.isfinite(age)] = np.nan
+    return PhoneFrame(
+        t, uniq, merged[:, :N_IMU], merged[:, N_IMU : N_IMU + N_FTM], merged[:, -1], age
+    )
+
+
+class _Ring:
+    """Per-id ring buffers of H frames: `values[name]` is (H, *shape), `stamp` (H,) the frame
+    counter each slot holds (-1 = empty)."""
+
+    def __init__(self, history: int, fields: dict[str, tuple[int, ...]]) -> None:
+        self.history = history
+        self.stamp = np.full(history, -1, dtype=np.int64)
+        self.values = {k: np.full((history, *s), np.nan) for k, s in fields.items()}
+        self.last_seen = -1
+
+    def put(self, counter: int, **vals: ArrayLike) -> None:
+        slot = counter % self.history
+        self.stamp[slot] = counter
+        for k, v in vals.items():
+            self.values[k][slot] = v
+        self.last_seen = counter
+
+    def gather(self, counters: NDArray[np.int64], name: str) -> F64:
+        """Values at frame `counters` (T,) -> (T, *shape), NaN where not stored."""
+        slots = counters % self.history
+        out = self.values[name][slots].copy()
+        missing = self.stamp[slots] != counters
+        out[missing] = np.nan
+        return out
+
+
+class PhoneMatcher:
+    """Matches camera tracks to phones, frame by frame, and re-identifies returning tracks.
+
+    Implements the tracker's `trackfuse.tracker.IdentityHook` (`on_frame`, `reidentify`);
+    `update` and `reidentify_ids` are the same on plain arrays.
+
+    Args:
+        config: MatcherConfig.
+        camera: pinhole intrinsics (`trackfuse.datasets.CameraModel` or any object with fx,
+            fy, cx, cy and optionally height_m, pitch_deg); None uses the default camera for
+            `image_size` and warns once.
+        image_size: (width, height) pixels.
+        frame_rate: frames per second (converts the config's seconds into frames).
+    """
+
+    def __init__(
+        self,
+        config: MatcherConfig | None = None,
+        *,
+        camera: geo.CameraLike | None = None,
+        image_size: tuple[float, float] = (1280.0, 720.0),
+        frame_rate: float = 10.0,
+    ) -> None:
+        if not (math.isfinite(frame_rate) and frame_rate > 0):
+            raise ValueError(f"frame_rate must be positive, got {frame_rate}")
+        self.config = config or MatcherConfig()
+        self.camera = geo.resolve_camera(camera, image_size)
+        self.frame_rate = float(frame_rate)
+        cfg = self.config
+        self._motion_frames = max(2, round(cfg.motion_window_s * frame_rate))
+        self._history = cfg.window_frames + 2 * self._motion_frames + 1
+        hl = cfg.evidence_half_life_s * frame_rate
+        self._decay = 0.0 if hl == 0 else 0.5 ** (1.0 / hl)
+        self._forget_frames = max(self._history, round(cfg.forget_after_s * frame_rate))
+        self._counter = -1
+        self._times = np.full(self._history, np.nan)
+        self._tracks: dict[int, _Ring] = {}
+        self._phones: dict[str, _Ring] = {}
+        self._evidence: dict[int, dict[str, float]] = {}
+        self._assignment: dict[int, str] = {}  # track id -> phone id (current)
+        self._owner_of_phone: dict[str, int] = {}  # phone id -> last track it was matched to
+        self._released_by: dict[str, int] = {}  # phone id -> last track that vanished holding it
+        self._last_cost: dict[tuple[int, str], float] = {}
+        self._last_t: float | None = None
+
+    # -- public ---------------------------------------------------------------------------
+    @property
+    def assignment(self) -> dict[int, str]:
+        """Current track id -> phone id."""
+        return dict(self._assignment)
+
+    def evidence(self, track_id: int, phone_id: str) -> float:
+        """Accumulated log-likelihood-ratio evidence of one pair (0 where none)."""
+        return self._evidence.get(int(track_id), {}).get(str(phone_id), 0.0)
+
+    def last_owner(self, phone_id: str) -> int | None:
+        """The track id the phone was last matched to, or None."""
+        return self._owner_of_phone.get(str(phone_id))
+
+    def update(
+        self,
+        t: float,
+        track_ids: ArrayLike,
+        layouts: ArrayLike,
+        states: ArrayLike | None = None,
+        phones: PhoneFrame | None = None,
+    ) -> dict[int, str]:
+        """Take one frame and return the current assignment track id -> phone id.
+
+        Args:
+            t: frame time, seconds (increasing).
+            track_ids: (K,) ids of the tracks alive this frame (observed or hidden).
+            layouts: (K, 5) [cx, cy, w, h, depth] pixels and metres (depth NaN where
+                unknown; the ground plane stands in when the camera height is known).
+            states: (K,) `State` codes; only OBSERVED frames give evidence. None = all observed.
+            phones: this frame's readings, or None when no phone reported.
+        Returns:
+            {track_id: phone_id} for the matched tracks (each phone at most once).
+        """
+        ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
+        k = len(ids)
+        lay = np.asarray(layouts, dtype=np.float64)
+        if lay.size == 0:
+            lay = lay.reshape(0, 5)
+        if lay.shape != (k, 5):
+            raise ValueError(
+                f"layouts must have shape ({k}, 5) to match track_ids, got {lay.shape}"
+            )
+        if len(set(ids.tolist())) != k:
+            raise ValueError(f"track_ids must be unique, got {ids.tolist()}")
+        st = (
+            np.full(k, State.OBSERVED, dtype=np.int64)
+            if states is None
+            else np.asarray(states, dtype=np.int64).reshape(-1)
+        )
+        if len(st) != k:
+            raise ValueError(f"states must have shape ({k},), got {st.shape}")
+        if not math.isfinite(t):
+            raise ValueError(f"t must be finite, got {t}")
+        if self._last_t is not None and t <= self._last_t:
+            raise ValueError(f"frame times must increase: got t={t} after {self._last_t}")
+        if phones is not None and not isinstance(phones, PhoneFrame):
+            raise TypeError(
+                "phones must be a PhoneFrame or None (build one from raw arrays with "
+                "phone_frame_from_arrays)"
+            )
+        self._last_t = float(t)
+        self._counter += 1
+        n_frame = self._counter
+        self._times[n_frame % self._history] = t
+
+        # 1. geometry of what the camera saw this frame
+        seen = st == State.OBSERVED
+        rng = np.where(
+            seen, geo.track_range(lay, self.camera, self.config.receiver_height_m), np.nan
+        )
+        pos = geo.ground_positions(lay, self.camera)
+        pos[~seen] = np.nan
+        for i, tid in enumerate(ids.tolist()):
+            ring = self._tracks.get(tid)
+            if ring is None:
+                ring = self._tracks[tid] = _Ring(self._history, {"range": (), "pos": (2,)})
+            ring.put(n_frame, range=rng[i], pos=pos[i])
+        if phones is not None:
+            for j, pid in enumerate(phones.ids.tolist()):
+                ring = self._phones.get(pid)
+                if ring is None:
+                    ring = self._phones[pid] = _Ring(
+                        self._history, {"imu": (N_IMU,), "ftm": (N_FTM,), "rssi": (), "age": ()}
+                    )
+                ring.put(
+                    n_frame,
+                    imu=phones.imu[j],
+                    ftm=phones.ftm[j],
+                    rssi=phones.rssi[j],
+                    age=phones.wifi_age[j],
+                )
+        self._forget(n_frame, set(ids.tolist()))
+
+        # 2. windowed costs for all pairs
+        phone_ids = [p for p, r in self._phones.items() if n_frame - r.last_seen < self._history]
+        combined = self._window_costs(ids, phone_ids, n_frame)
+
+        # 3. decaying evidence
+        # In units of "good frames at 10 fps", so the thresholds mean about the same time at
+        # any frame rate (within a factor 2 either way). With memory, each frame adds its
+        # window's mean score; without (half-life 0), the evidence is the window's total.
+        w = self.config.window_frames
+        scale = float(np.clip(10.0 / self.frame_rate, 0.5, 2.0))
+        score = None
+        if combined is not None:
+            score = combined.score * scale * (1.0 if self._decay == 0.0 else 1.0 / w)
+        for i, tid in enumerate(ids.tolist()):
+            ev = self._evidence.setdefault(tid, {})
+            for pid in list(ev):
+                ev[pid] *= self._decay
+            if score is not None:
+                for j, pid in enumerate(phone_ids):
+                    ev[pid] = ev.get(pid, 0.0) + float(score[i, j])
+        # 4. assignment
+        self._assign(ids, phone_ids, combined)
+        return self.assignment
+
+    def reidentify_ids(
+        self, new_track_ids: Sequence[int], lost_track_ids: Sequence[int]
+    ) -> dict[int, int]:
+        """Which new tracks are lost tracks coming back, judged by their phones.
+
+        A new track n takes the id of a lost track l when the phone that l held when it was
+        lost (or still holds, if the caller keeps l alive while hidden) is n's phone: the one
+        the joint assignment gave n, else n's best-supported phone that no other live track
+        holds; n's evidence for it must be at least `reid_score`. Pairs are chosen
+        by one assignment over the evidence, so each lost id goes to at most one new track.
+        The matcher adopts the answer: n's history and evidence are moved to l, and the phone
+        is matched to l; call `update` with the old id from then on.
+
+        Args:
+            new_track_ids: ids of tracks that started recently.
+            lost_track_ids: ids of tracks that are lost (no longer tracked by the camera).
+        Returns:
+            {new_id: old_id}.
+        """
+        out = self._reid_pairs([int(x) for x in new_track_ids], [int(x) for x in lost_track_ids])
+        for n, old in out.items():
+            self._rename(n, old)
+        return out
+
+    def _reid_pairs(
+        self, new: list[int], lost: list[int], allowed: NDArray[np.bool_] | None = None
+    ) -> dict[int, int]:
+        """reidentify_ids without adopting the answer; `allowed` (len(new), len(lost)) masks
+        pairs the caller forbids."""
+        if not new or not lost:
+            return {}
+        lost_set = set(lost)
+        phone_of_lost: dict[int, str] = {}
+        for pid, owner in self._released_by.items():
+            if owner in lost_set:
+                phone_of_lost[owner] = pid
+        for tid, pid in self._assignment.items():  # lost but still held (hidden, kept alive)
+            if tid in lost_set:
+                phone_of_lost[tid] = pid
+        held = {pid: tid for tid, pid in self._assignment.items()}
+        cost = np.full((len(new), len(lost)), np.nan)
+        for a, n in enumerate(new):
+            ev = self._evidence.get(n, {})
+            # the new track's phone: the one the joint assignment gave it, else its best phone
+            # that no other live track holds
+            pid_n = self._assignment.get(n)
+            if pid_n is None:
+                free = {
+                    p: e for p, e in ev.items() if held.get(p) in (None, n) or held[p] in lost_set
+                }
+                pid_n = max(free, key=free.get) if free else None
+            if pid_n is None or ev.get(pid_n, 0.0) < self.config.reid_score:
+                continue
+            for b, old in enumerate(lost):
+                if old != n and phone_of_lost.get(old) == pid_n:
+                    cost[a, b] = -ev[pid_n]
+        if allowed is not None:
+            cost[~allowed] = np.nan
+        matches, _, _ = linear_assignment(cost)
+        return {new[a]: lost[b] for a, b in matches.tolist()}
+
+    # -- trackfuse.tracker.IdentityHook ----------------------------------------------------
+    def on_frame(
+        self, snapshot: TrackSnapshot, phones: PhoneFrame | None
+    ) -> Mapping[int, str | None] | None:
+        """The tracker's per-frame call: `update` on the snapshot's tracks (tentative, tracked
+        and lost; only observed ones give evidence), returning the tracks whose phone changed
+        ({track_id: phone_id}, None where a track lost its phone), or None when none did."""
+        assignment = self.update(
+            snapshot.t, snapshot.ids, snapshot.layouts, snapshot.states, phones
+        )
+        changes: dict[int, str | None] = {}
+        for tid, had in zip(snapshot.ids.tolist(), snapshot.phone_ids.tolist()):
+            now = assignment.get(int(tid))
+            if (now or "") != (had or ""):
+                changes[int(tid)] = now
+        return changes or None
+
+    def reidentify(
+        self, new_tracks: TrackSnapshot, candidates: ReidCandidates
+    ) -> Mapping[int, int]:
+        """The tracker's re-identification call: `reidentify_ids` over the young tracks and
+        the candidates last seen before each young track was born (the tracker's rule)."""
+        if len(new_tracks) == 0 or len(candidates) == 0:
+            return {}
+        held = set(self._assignment.values())
+        for pid, tid in zip(candidates.phone_ids.tolist(), candidates.ids.tolist()):
+            # the tracker's record of a candidate's phone, where this matcher has none
+            if pid and str(pid) not in self._released_by and str(pid) not in held:
+                self._released_by[str(pid)] = int(tid)
+        new = [int(x) for x in new_tracks.ids.tolist()]
+        lost = [int(x) for x in candidates.ids.tolist()]
+        allowed = candidates.last_t[None, :] < new_tracks.first_t[:, None]
+        out = self._reid_pairs(new, lost, allowed)
+        for n, old in out.items():
+            self._rename(n, old)
+        return out
+
+    # -- internals ------------------------------------------------------------------------
+    def _forget(self, n_frame: int, alive: set[int]) -> None:
+        for tid in [
+            t for t, r in self._tracks.items() if n_frame - r.last_seen > self._forget_frames
+        ]:
+            del self._tracks[tid]
+            self._evidence.pop(tid, None)
+        for pid in [
+            p for p, r in self._phones.items() if n_frame - r.last_seen > self._forget_frames
+        ]:
+            del self._phones[pid]
+        for tid in [t for t in self._assignment if t not in alive]:
+            # the track is gone (lost or finished): its phone is free, remember the owner
+            self._released_by[self._assignment.pop(tid)] = tid
+
+    def _rename(self, new: int, old: int) -> None:
+        if new in self._tracks:
+            ring_new = self._tracks.pop(new)
+            ring_old = self._tracks.get(old)
+            if ring_old is not None:  # per slot, keep whichever holds the later frame
+                take_old = ring_old.stamp > ring_new.stamp
+                for name, arr in ring_new.values.items():
+                    arr[take_old] = ring_old.values[name][take_old]
+                ring_new.stamp = np.maximum(ring_new.stamp, ring_old.stamp)
+            self._tracks[old] = ring_new
+        if new in self._evidence:
+            self._evidence[old] = self._evidence.pop(new)
+        pid = self._assignment.pop(new, None)
+        if pid is None:
+            ev = self._evidence.get(old, {})
+            pid = max(ev, key=ev.get) if ev else None
+        if pid is not None:
+            for tid in [t for t, p in self._assignment.items() if p == pid]:
+                del self._assignment[tid]
+            self._assignment[old] = pid
+            self._owner_of_phone[pid] = old
+            if self._released_by.get(pid) == old:
+                del self._released_by[pid]
+
+    def _window_costs(
+        self, ids: NDArray[np.int64], phone_ids: list[str], n_frame: int
+    ) -> C.CombinedCost | None:
+        if len(ids) == 0 or not phone_ids:
+            return None
+        cfg = self.config
+        w = cfg.window_frames
+        h = self._history
+        counters = np.arange(n_frame - h + 1, n_frame + 1)  # (H,), may start negative
+        valid_c = counters >= 0
+        times = np.where(valid_c, self._times[counters % h], np.nan)
+        # fill the times of frames before the first with extrapolation so shapes stay fixed
+        if not valid_c.all():
+            dt = 1.0 / self.frame_rate
+            first = np.flatnonzero(valid_c)[0]
+            times[:first] = times[first] - dt * np.arange(first, 0, -1)
+        tr_range = np.stack([self._tracks[t].gather(counters, "range") for t in ids.tolist()])
+        tr_pos = np.stack([self._tracks[t].gather(counters, "pos") for t in ids.tolist()])
+        ph = [self._phones[p] for p in phone_ids]
+        imu = np.stack([r.gather(counters, "imu") for r in ph])  # (P, H, 19)
+        ftm = np.stack([r.gather(counters, "ftm") for r in ph])  # (P, H, 2)
+        rssi = np.stack([r.gather(counters, "rssi") for r in ph])  # (P, H)
+        age = np.stack([r.gather(counters, "age") for r in ph])  # (P, H)
+
+        m = self._motion_frames
+        win = slice(h - w, h)
+        terms: dict[str, C.TermCost] = {}
+        if cfg.weight_range > 0:
+            terms["range"] = C.range_cost(
+                tr_range[:, win], ftm[:, win, 0], ftm[:, win, 1], age[:, win]
+            )
+        if cfg.weight_rssi > 0:
+            terms["rssi"] = C.rssi_cost(tr_range[:, win], rssi[:, win])
+        if cfg.weight_motion > 0 or cfg.weight_turn > 0:
+            speed, heading = geo.ground_motion(tr_pos, times, baseline_s=m / self.frame_rate)
+            if cfg.weight_motion > 0:
+                gait = imf.gait_energy(imu, m)
+                terms["motion"] = C.motion_cost(speed[:, win], gait[:, win])
+            if cfg.weight_turn > 0:
+                tr_turn = np.full_like(heading, np.nan)
+                tr_turn[:, m:] = imf.wrap_angle(heading[:, m:] - heading[:, :-m])
+                ph_turn = imf.phone_heading_change(imu, times, m)
+                terms["turn"] = C.turn_cost(tr_turn[:, win], ph_turn[:, win], speed[:, win])
+        return C.combine_costs(terms, cfg.weights)
+
+    def _assign(
+        self, ids: NDArray[np.int64], phone_ids: list[str], combined: C.CombinedCost | None
+    ) -> None:
+        cfg = self.config
+        n, p = len(ids), len(phone_ids)
+        if n == 0 or p == 0:
+            self._assignment = {
+                t: ph for t, ph in self._assignment.items() if t in set(ids.tolist())
+            }
+            return
+        ev = np.array(
+            [[self._evidence[t].get(pid, 0.0) for pid in phone_ids] for t in ids.tolist()]
+        )
+        current = np.array(
+            [[self._assignment.get(t) == pid for pid in phone_ids] for t in ids.tolist()]
+        )
+        support = ev + cfg.hysteresis * current
+        cost = -support
+        cost[ev == 0.0] = np.nan  # never any evidence: may not pair
+        if combined is not None:
+            gated = (combined.cost > cfg.gate_cost) & (combined.evidence >= cfg.gate_min_frames)
+            cost[gated] = np.nan
+        # Augmented problem: a track may go to its own "no phone" column and a phone to its
+        # own "no track" row at cost -accept_score / 2 each, so a pair is used only when its
+        # support beats leaving both unmatched (-accept_score in all).
+        u = -cfg.accept_score / 2.0
+        big = np.full((n + p, p + n), np.nan)
+        big[:n, :p] = cost
+        big[np.arange(n), p + np.arange(n)] = u
+        big[n + np.arange(p), np.arange(p)] = u
+        big[n:, p:] = 0.0
+        matches, _, _ = linear_assignment(big)
+        new_assignment: dict[int, str] = {}
+        for r, c in matches.tolist():
+            if r < n and c < p:
+                tid, pid = int(ids[r]), phone_ids[c]
+                new_assignment[tid] = pid
+                self._owner_of_phone[pid] = tid
+        self._assignment = new_assignment

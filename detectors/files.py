@@ -1,0 +1,68 @@
+"""Precomputed detections: det/det.txt of a sequence (public or any detector's boxes).
+
+File parsing belongs to `trackfuse.datasets` (`read_det`: MOT15 and MOT16+ forms, 7, 10 or
+11 columns, the 11th an optional depth in metres); this module only serves the table frame
+by frame through the `Detector` protocol.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from trackfuse.datasets import DetectionTable, Sequence, read_det
+from trackfuse.types import Detections
+
+__all__ = ["FileDetector"]
+
+
+class FileDetector:
+    """Serves the rows of a `DetectionTable` for each frame number; the image is not used.
+
+    Args:
+        table: the sequence's detections (`Sequence.det` or `read_det(path)`).
+        min_score: rows scoring below this are dropped (default keeps all). Scores keep the
+            file's scale (MOT15 public detections run 0-100, others 0-1), so a threshold must
+            be chosen per file; raising it removes false positives and weak true boxes.
+
+    `detect(frame, frame_index)`: `frame` may be anything (None included) and is ignored;
+    `frame_index` is the 1-based frame number; frames without rows give empty Detections.
+    Classes are -1 (det.txt does not say), depth from the 11th column or NaN.
+    """
+
+    def __init__(self, table: DetectionTable, *, min_score: float = -np.inf) -> None:
+        if not isinstance(table, DetectionTable):
+            raise TypeError(f"FileDetector needs a DetectionTable, got {type(table).__name__}")
+        if np.isnan(min_score):
+            raise ValueError("FileDetector: min_score must not be NaN")
+        self.table = table
+        self.min_score = float(min_score)
+
+    @classmethod
+    def from_sequence(cls, sequence: Sequence, *, min_score: float = -np.inf) -> FileDetector:
+        """The detections of an opened sequence; FileNotFoundError when it has no det/det.txt."""
+        if sequence.det is None:
+            raise FileNotFoundError(f"{Path(sequence.path) / 'det' / 'det.txt'} not found")
+        return cls(sequence.det, min_score=min_score)
+
+    @classmethod
+    def from_path(cls, path: str | os.PathLike[str], *, min_score: float = -np.inf) -> FileDetector:
+        """From a det.txt file or a sequence folder (its det/det.txt)."""
+        p = Path(path)
+        if p.is_dir():
+            p = p / "det" / "det.txt"
+        if not p.is_file():
+            raise FileNotFoundError(f"detection file not found: {p}")
+        return cls(read_det(p), min_score=min_score)
+
+    def detect(self, frame: np.ndarray | None, frame_index: int) -> Detections:
+        if isinstance(frame_index, bool) or not isinstance(frame_index, (int, np.integer)):
+            raise TypeError(f"frame_index must be an int, got {type(frame_index).__name__}")
+        if frame_index < 1:
+            raise ValueError(f"frame_index is 1-based (MOTChallenge), got {frame_index}")
+        dets = self.table.frame(int(frame_index))
+        if self.min_score > -np.inf and len(dets):
+            dets = dets[dets.scores >= self.min_score]
+        return dets

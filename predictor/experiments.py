@@ -1,0 +1,432 @@
+"""`trackfuse experiments predictor`: the paper's protocol on the simulated corpus.
+
+    trackfuse experiments predictor --out DIR [--quick] [--train D --val D --test D] [--vifi D]
+
+Writes DIR/predictor.md (tables), DIR/predictor.json (every number), DIR/examples.png (example
+predictions). Each trained model is cached as DIR/models/<model>-<variant>-seed<k>.pt and each
+evaluation as DIR/results/<key>.json, so an interrupted protocol continues where it stopped
+(an interrupted training resumes from its checkpoint) and can be completed across runs.
+
+Tables (metrics on the hidden frames of the test windows; the seen frames are returned as
+given, so all-frame numbers add nothing):
+1. random obstruction (RMS masks, r ~ U(0,1), fixed seed, the same masks for every model):
+   every baseline and LTrajDiff, mean +- std over the training seeds;
+2. extremely short input: 10 of 50 and 1 of 50 frames seen (random positions, fixed seed);
+3. module ablation (w/o RMS, MFM, TAM, LEM); 4. modality ablation (w/o mobile, w/o visual);
+5. sampler: DDPM with every training step against DDIM with 5/10/20/50 steps: accuracy and
+   milliseconds per batch of 32 windows on this machine; and the time to fill all hidden
+   spans of 32 tracks with the default filler.
+Units: MSE-T is the mean over hidden frames of the squared error summed over the five layout
+components, in pixels^2 for cx, cy, w, h and metres^2 for depth (trackfuse.metrics.trajectory
+with no scaling); IoU-D unclamped, and clamped at 0.1 as the paper's code did.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from trackfuse.infill import InfillBatch, Infiller
+from trackfuse.io_atomic import atomic_write_text
+from trackfuse.metrics.trajectory import iou_d, mse_t
+from trackfuse.predictor.baselines import LinearInfiller
+from trackfuse.predictor.checkpoint import DIFFUSION_MODELS, load_checkpoint, read_payload
+from trackfuse.predictor.infiller import PredictorInfiller
+from trackfuse.predictor.model import random_mask
+from trackfuse.predictor.train import TrainConfig, train
+from trackfuse.predictor.windows import Windows, WindowConfig, load_windows, synthetic_windows
+
+TABLE1_MODELS = ("linear", "lstm", "xtranslator", "transformer", "unet", "mid", "hivt", "ltrajdiff")
+TABLE2_MODELS = ("linear", "unet", "transformer", "hivt", "mid", "ltrajdiff")
+ABLATIONS = {
+    "w/o RMS": {"use_rms": False},
+    "w/o MFM": {"use_mfm": False},
+    "w/o TAM": {"use_tam": False},
+    "w/o LEM": {"use_lem": False},
+}
+MODALITIES = {"w/o mobile": {"use_mobile": False}, "w/o visual": {"use_visual": False}}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Protocol:
+    """Sizes of one run of the protocol (the --quick one is small enough for the test suite)."""
+
+    seeds: int = 3
+    epochs: int = 40
+    patience: int = 6
+    batch_size: int = 256
+    d_model: int = 64
+    max_minutes: float = 0.0
+    eval_windows: int = 2000
+    sampler_windows: int = 128
+    samples: int = 1
+    ddim_steps: int = 10
+    diffusion_steps: int = 1000
+
+    @classmethod
+    def quick(cls) -> Protocol:
+        return cls(seeds=1, epochs=1, patience=2, batch_size=64, d_model=16, eval_windows=32,
+                   sampler_windows=32, diffusion_steps=100)  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- evaluation
+def fixed_masks(n: int, length: int, kind: str, seed: int = 2023) -> np.ndarray:
+    """(n, T) evaluation masks: "random" (RMS), or "k_of_T" with k frames seen at random positions."""
+    gen = torch.Generator().manual_seed(seed)
+    if kind == "random":
+        return random_mask(n, length, generator=gen).numpy()
+    k = int(kind.split("_of_")[0])
+    ranks = torch.rand(n, length, generator=gen).argsort(dim=1).argsort(dim=1)
+    return (ranks < k).numpy()
+
+
+def evaluate(infiller: Infiller, windows: Windows, mask: np.ndarray) -> dict:
+    """Metrics of `infiller` on the hidden frames of `windows` under `mask` (n, T)."""
+    batch = InfillBatch(windows.layouts, mask, windows.times, np.ones_like(mask), windows.phone,
+                        image_size=tuple(windows.image_size[0]) if len(windows) else None)  # fmt: skip
+    t0 = time.perf_counter()
+    pred = infiller.fill(batch).layouts
+    seconds = time.perf_counter() - t0
+    hidden = ~mask
+    ok = hidden & np.isfinite(pred).all(axis=2)
+    true = windows.layouts
+    return {
+        "mse_t": mse_t(pred, true, ok),
+        "mse_box_px2": mse_t(pred, true, ok, dims=slice(0, 4)),
+        "depth_rmse_m": float(np.sqrt(mse_t(pred, true, ok, dims=slice(4, 5)))),
+        "iou_d": iou_d(pred, true, ok),
+        "iou_d_clamped": iou_d(pred, true, ok, clamped=True),
+        "hidden_frames": int(hidden.sum()),
+        "unfilled_frames": int((hidden & ~ok).sum()),
+        "seconds": seconds,
+    }
+
+
+def _mean_std(rows: list[dict], key: str) -> tuple[float, float]:
+    vals = np.array([r[key] for r in rows], float)
+    return float(vals.mean()), float(vals.std(ddof=0)) if len(vals) > 1 else 0.0
+
+
+# ----------------------------------------------------------------------------- runner
+class Runner:
+    def __init__(self, out: Path, protocol: Protocol, train_w: Windows, val_w: Windows, test_w: Windows,
+                 *, progress: bool = True, threads: int = 1) -> None:  # fmt: skip
+        self.out, self.p = out, protocol
+        self.train_w, self.val_w, self.test_w = train_w, val_w, test_w
+        self.progress, self.threads = progress, threads
+        (out / "models").mkdir(parents=True, exist_ok=True)
+        (out / "results").mkdir(parents=True, exist_ok=True)
+
+    def log(self, msg: str) -> None:
+        if self.progress:
+            print(msg, file=sys.stderr, flush=True)
+
+    def model_path(self, name: str, variant: str, seed: int) -> Path:
+        return self.out / "models" / f"{name}-{variant}-seed{seed}.pt"
+
+    def trained(self, name: str, variant: str, overrides: dict, seed: int) -> Path:
+        """Train (or reuse / resume the cached) model and return its checkpoint path."""
+        path = self.model_path(name, variant, seed)
+        cfg = TrainConfig(epochs=self.p.epochs, patience=self.p.patience, batch_size=self.p.batch_size,
+                          seed=seed, max_minutes=self.p.max_minutes, group_batches=name == "hivt")  # fmt: skip
+        resume = False
+        if path.is_file():
+            ts = read_payload(path).get("train_state") or {}
+            history = json.loads(ts.get("history", "[]"))
+            done = int(ts.get("epoch", 0)) >= cfg.epochs or int(ts.get("bad_epochs", 0)) >= cfg.patience
+            if done or (cfg.max_minutes and history and history[-1]["seconds"] > 60 * cfg.max_minutes):
+                return path
+            resume = True
+        self.log(f"training {name} {variant} seed {seed}{' (resuming)' if resume else ''}")
+        overrides = {"d_model": self.p.d_model, "d_ff": 2 * self.p.d_model, **overrides}
+        if name in DIFFUSION_MODELS:
+            overrides.setdefault("diffusion_steps", self.p.diffusion_steps)
+        train(name, self.train_w, self.val_w, model_overrides=overrides, cfg=cfg, out=path,
+              resume=resume, progress=self.progress,
+              data_description={"protocol": "trackfuse experiments predictor", "variant": variant})  # fmt: skip
+        return path
+
+    def infiller(self, name: str, path: Path | None, **kw) -> Infiller:  # noqa: ANN003
+        if name == "linear":
+            return LinearInfiller()
+        kw = {"steps": self.p.ddim_steps, "samples": self.p.samples, "threads": self.threads, **kw}
+        return PredictorInfiller(load_checkpoint(path), **kw)
+
+    def result(self, key: str, fn) -> dict:  # noqa: ANN001
+        """Cached evaluation."""
+        f = self.out / "results" / f"{key.replace('/', '_').replace(' ', '_')}.json"
+        if f.is_file():
+            return json.loads(f.read_text())
+        r = fn()
+        atomic_write_text(f, json.dumps(r, indent=1))
+        return r
+
+    def eval_model(self, name: str, variant: str, overrides: dict, seed: int, masks: dict[str, np.ndarray]) -> dict:
+        path = None if name == "linear" else self.trained(name, variant, overrides, seed)
+        out = {}
+        filler = None
+        for mk, mask in masks.items():
+            def run(mask=mask):  # noqa: ANN001, ANN202
+                nonlocal filler
+                filler = filler or self.infiller(name, path)
+                return evaluate(filler, self.test_w, mask)
+
+            out[mk] = self.result(f"{name}-{variant}-seed{seed}-{mk}", run)
+        return out
+
+
+def run_protocol(out: Path, protocol: Protocol, train_w: Windows, val_w: Windows, test_w: Windows,
+                 *, progress: bool = True, threads: int = 1) -> dict:  # fmt: skip
+    """Run every table; returns the JSON-able summary (also written under `out`)."""
+    torch.set_num_threads(max(1, threads))
+    if len(test_w) > protocol.eval_windows:
+        sel = np.random.default_rng(0).choice(len(test_w), protocol.eval_windows, replace=False)
+        test_w = test_w[np.sort(sel)]
+    r = Runner(out, protocol, train_w, val_w, test_w, progress=progress, threads=threads)
+    t = test_w.length
+    masks = {"random": fixed_masks(len(test_w), t, "random"),
+             "10_of_50": fixed_masks(len(test_w), t, f"{max(1, t // 5)}_of_{t}"),
+             "1_of_50": fixed_masks(len(test_w), t, f"1_of_{t}")}  # fmt: skip
+    summary: dict = {"units": {"mse_t": "px^2 (cx, cy, w, h) + m^2 (depth), hidden frames",
+                               "iou_d": "unclamped; iou_d_clamped: both factors floored at 0.1"},
+                     "windows": {"train": len(train_w), "val": len(val_w), "test": len(test_w)},
+                     "protocol": protocol.__dict__}  # fmt: skip
+    # Table 1 and 2
+    t1: dict = {}
+    for name in TABLE1_MODELS:
+        seeds = 1 if name == "linear" else protocol.seeds
+        rows = [r.eval_model(name, "full", {}, s, masks) for s in range(seeds)]
+        t1[name] = rows
+    summary["table1"] = {n: {k: _mean_std([row["random"] for row in rows], k) for k in
+                             ("mse_t", "iou_d", "iou_d_clamped", "depth_rmse_m")} | {"seeds": len(rows)}
+                         for n, rows in t1.items()}  # fmt: skip
+    summary["table2"] = {n: {mk: {k: t1[n][0][mk][k] for k in ("mse_t", "iou_d", "iou_d_clamped")}
+                             for mk in ("10_of_50", "1_of_50")} for n in TABLE2_MODELS}  # fmt: skip
+    # Table 3 and 4 (seed 0)
+    rand = {"random": masks["random"], "1_of_50": masks["1_of_50"]}
+    full = t1["ltrajdiff"][0]
+    for table, variants in (("table3", ABLATIONS), ("table4", MODALITIES)):
+        rows = {}
+        for label, ov in variants.items():
+            variant = label.replace("w/o ", "no-").replace(" ", "")
+            rows[label] = r.eval_model("ltrajdiff", variant, ov, 0, rand)
+        rows["full"] = {"random": full["random"], "1_of_50": full["1_of_50"]}
+        summary[table] = {lab: {mk: {k: v[mk][k] for k in ("mse_t", "iou_d", "iou_d_clamped")} for mk in v}
+                          for lab, v in rows.items()}  # fmt: skip
+    summary["sampler"] = sampler_table(r, masks["random"])
+    summary["fill32"] = fill_speed(r)
+    summary["targets"] = targets(summary)
+    plot_examples(r, masks["random"], out / "examples.png")
+    atomic_write_text(out / "predictor.json", json.dumps(summary, indent=1))
+    atomic_write_text(out / "predictor.md", markdown(summary))
+    return summary
+
+
+def _time_fill(filler: Infiller, batch: InfillBatch, repeats: int = 3) -> float:
+    filler.fill(batch)  # warm-up
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        filler.fill(batch)
+        best = min(best, time.perf_counter() - t0)
+    return 1000.0 * best
+
+
+def sampler_table(r: Runner, mask: np.ndarray) -> dict:
+    path = r.trained("ltrajdiff", "full", {}, 0)
+    ckpt = load_checkpoint(path)
+    n = min(r.p.sampler_windows, len(r.test_w))
+    w = r.test_w[np.arange(n)]
+    m = mask[:n]
+    b32 = np.arange(min(32, n))
+    batch32 = InfillBatch(w.layouts[b32], m[b32], w.times[b32], np.ones_like(m[b32]), w.phone[b32])
+    rows = {}
+    k = ckpt.config.diffusion_steps
+    for label, kw in [(f"DDPM {k}", {"sampler": "ddpm"})] + [(f"DDIM {s}", {"steps": s}) for s in (5, 10, 20, 50)]:
+        def run(kw=kw):  # noqa: ANN001, ANN202
+            filler = PredictorInfiller(ckpt, samples=1, threads=r.threads, **kw)
+            res = evaluate(filler, w, m)
+            res["ms_per_32"] = _time_fill(filler, batch32, repeats=1 if "sampler" in kw else 3)
+            return res
+
+        rows[label] = r.result(f"sampler-{label.replace(' ', '')}-n{n}", run)
+    return rows
+
+
+def fill_speed(r: Runner) -> dict:
+    """Default filler on all hidden spans of 32 tracks: one window per track (the tracker's
+    batch), each with a random occlusion pattern."""
+    path = r.trained("ltrajdiff", "full", {}, 0)
+    filler = PredictorInfiller(load_checkpoint(path), threads=r.threads)
+    w = r.test_w[np.arange(min(32, len(r.test_w)))]
+    m = fixed_masks(len(w), w.length, "random", seed=7)
+    batch = InfillBatch(w.layouts, m, w.times, np.ones_like(m), w.phone)
+    return {"tracks": len(w), "ms": _time_fill(filler, batch, repeats=5), "threads": r.threads,
+            "steps": filler.scheduler.timesteps.numel(), "samples": filler.samples}  # fmt: skip
+
+
+def targets(s: dict) -> dict:
+    t1 = s["table1"]
+    best_mse = min(t1, key=lambda n: t1[n]["mse_t"][0])
+    best_iou = max(t1, key=lambda n: t1[n]["iou_d"][0])
+    t2 = s["table2"]
+    best_short = min(t2, key=lambda n: t2[n]["1_of_50"]["mse_t"])
+    ddpm = next(v for k, v in s["sampler"].items() if k.startswith("DDPM"))
+    d10 = s["sampler"]["DDIM 10"]
+    full3 = s["table3"]["full"]["random"]
+    return {
+        "table1_best_mse_t": best_mse, "table1_best_iou_d": best_iou, "1_of_50_best_mse_t": best_short,
+        "ablations_worse_mse_t": {k: v["random"]["mse_t"] > full3["mse_t"] for k, v in s["table3"].items() if k != "full"},
+        "modalities_worse_mse_t": {k: v["random"]["mse_t"] > full3["mse_t"] for k, v in s["table4"].items() if k != "full"},
+        "ddim10_vs_ddpm_mse_ratio": d10["mse_t"] / ddpm["mse_t"],
+        "ddim10_speedup": ddpm["ms_per_32"] / d10["ms_per_32"],
+        "fill32_ms": s["fill32"]["ms"],
+    }  # fmt: skip
+
+
+def markdown(s: dict) -> str:
+    f = "{:.4g}".format
+    lines = ["# Predictor experiments", "",
+             f"Windows: train {s['windows']['train']}, val {s['windows']['val']}, test {s['windows']['test']} "
+             f"(T = 50 frames at 10 Hz). Metrics on hidden frames. MSE-T: {s['units']['mse_t']}; "
+             f"IoU-D: {s['units']['iou_d']}.", "",
+             "## Table 1: random obstruction (mean ± std over seeds)", "",
+             "| model | seeds | MSE-T | IoU-D | IoU-D (clamped) | depth RMSE (m) |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for n, v in s["table1"].items():
+        lines.append(f"| {n} | {v['seeds']} | {f(v['mse_t'][0])} ± {f(v['mse_t'][1])} | {f(v['iou_d'][0])} ± "
+                     f"{f(v['iou_d'][1])} | {f(v['iou_d_clamped'][0])} | {f(v['depth_rmse_m'][0])} |")  # fmt: skip
+    lines += ["", "## Table 2: extremely short input (seed 0)", "",
+              "| model | 10 of 50: MSE-T | IoU-D | 1 of 50: MSE-T | IoU-D |", "|---|---|---|---|---|"]  # fmt: skip
+    for n, v in s["table2"].items():
+        a, b = v["10_of_50"], v["1_of_50"]
+        lines.append(f"| {n} | {f(a['mse_t'])} | {f(a['iou_d'])} | {f(b['mse_t'])} | {f(b['iou_d'])} |")
+    for title, key in (("Table 3: module ablation", "table3"), ("Table 4: modality ablation", "table4")):
+        lines += ["", f"## {title} (seed 0)", "",
+                  "| variant | random: MSE-T | IoU-D | IoU-D (clamped) | 1 of 50: MSE-T | IoU-D |",
+                  "|---|---|---|---|---|---|"]  # fmt: skip
+        for n, v in s[key].items():
+            a, b = v["random"], v["1_of_50"]
+            lines.append(f"| {n} | {f(a['mse_t'])} | {f(a['iou_d'])} | {f(a['iou_d_clamped'])} | "
+                         f"{f(b['mse_t'])} | {f(b['iou_d'])} |")  # fmt: skip
+    lines += ["", "## Sampler (LTrajDiff seed 0, random obstruction, 1 sample)", "",
+              "| sampler | MSE-T | IoU-D | ms per 32 windows |", "|---|---|---|---|"]
+    for n, v in s["sampler"].items():
+        lines.append(f"| {n} | {f(v['mse_t'])} | {f(v['iou_d'])} | {f(v['ms_per_32'])} |")
+    fs = s["fill32"]
+    lines += ["", f"Default filler (DDIM {fs['steps']} steps, {fs['samples']} sample(s), {fs['threads']} "
+              f"thread(s)): all hidden spans of {fs['tracks']} tracks in {fs['ms']:.1f} ms.", "",
+              "## Targets", ""]  # fmt: skip
+    for k, v in s["targets"].items():
+        lines.append(f"- {k}: {v if not isinstance(v, float) else f(v)}")
+    return "\n".join(lines) + "\n"
+
+
+def plot_examples(r: Runner, mask: np.ndarray, path: Path, n: int = 4) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    idx = np.arange(min(n, len(r.test_w)))
+    w = r.test_w[idx]
+    m = mask[idx]
+    batch = InfillBatch(w.layouts, m, w.times, np.ones_like(m), w.phone)
+    preds = {"linear": LinearInfiller().fill(batch).layouts}
+    for name in ("transformer", "ltrajdiff"):
+        p = r.model_path(name, "full", 0)
+        if p.is_file():
+            preds[name] = r.infiller(name, p).fill(batch).layouts
+    fig, axes = plt.subplots(1, len(idx), figsize=(4 * len(idx), 4), squeeze=False)
+    for i, ax in enumerate(axes[0]):
+        gt = w.layouts[i]
+        ax.plot(gt[:, 0], gt[:, 1], "k-", lw=2, label="ground truth")
+        ax.plot(gt[m[i], 0], gt[m[i], 1], "ko", ms=4, label="seen")
+        for name, p in preds.items():
+            ax.plot(p[i, :, 0], p[i, :, 1], "-", lw=1, label=name)
+        ax.invert_yaxis()
+        ax.set_title(f"window {i}: {int(m[i].sum())}/{len(m[i])} seen")
+        ax.set_xlabel("cx (px)")
+        ax.set_ylabel("cy (px)")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+# ----------------------------------------------------------------------------- data + CLI
+def corpus_windows(args: argparse.Namespace, out: Path, quick: bool) -> tuple[Windows, Windows, Windows]:
+    cfg = WindowConfig()
+    if args.synthetic:
+        n = 6 if quick else 60
+        return (synthetic_windows(n, seed=1), synthetic_windows(max(2, n // 6), seed=2),
+                synthetic_windows(max(2, n // 6), seed=3))  # fmt: skip
+    if args.train and args.test:
+        train_w = load_windows(args.train, cfg)
+        val_w = load_windows(args.val, cfg) if args.val else None
+        test_w = load_windows(args.test, cfg)
+    else:
+        from trackfuse.sim import simulate_corpus  # the simulator owns the corpus
+
+        sizes = {"train": 2, "val": 1, "test": 1} if quick else {"train": 40, "val": 6, "test": 10}
+        frames = 300 if quick else None
+        parts = {}
+        for split, count in sizes.items():
+            folder = out / "corpus" / split
+            if not folder.is_dir() or not any(folder.glob("*/seqinfo.ini")):
+                simulate_corpus(out / "corpus", split, count, frames=frames, video=False, progress=False)
+            parts[split] = load_windows(folder, cfg)
+        train_w, val_w, test_w = parts["train"], parts["val"], parts["test"]
+    if val_w is None:
+        from trackfuse.predictor.windows import split_by_scene
+
+        train_w, val_w = split_by_scene(train_w, 0.1, 0)
+    return train_w, val_w, test_w
+
+
+def run_command(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    protocol = Protocol.quick() if args.quick else Protocol()
+    if args.seeds:
+        protocol = Protocol(**{**protocol.__dict__, "seeds": args.seeds})
+    if args.epochs:
+        protocol = Protocol(**{**protocol.__dict__, "epochs": args.epochs})
+    if args.max_minutes:
+        protocol = Protocol(**{**protocol.__dict__, "max_minutes": args.max_minutes})
+    train_w, val_w, test_w = corpus_windows(args, out, args.quick)
+    s = run_protocol(out, protocol, train_w, val_w, test_w, progress=not args.quiet, threads=args.threads)
+    if args.vifi:
+        vifi_w = load_windows(args.vifi, WindowConfig())
+        run_protocol(out / "vifi", protocol, train_w, val_w, vifi_w, progress=not args.quiet, threads=args.threads)
+    print(f"wrote {out / 'predictor.md'} and {out / 'predictor.json'}")
+    print(json.dumps(s["targets"], indent=1))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "predictor",
+        help="LTrajDiff against the baselines: tables 1-4 and the sampler table",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+    )
+    p.add_argument("--out", required=True, help="output folder (models and results are cached here)")
+    p.add_argument("--quick", action="store_true", help="a small version of the whole protocol")
+    p.add_argument("--train", nargs="+", help="training sequence folders (default: simulate a corpus)")
+    p.add_argument("--val", nargs="+", help="validation folders (default: held-out training scenes)")
+    p.add_argument("--test", nargs="+", help="test sequence folders")
+    p.add_argument("--vifi", nargs="+", help="converted Vi-Fi folders: also evaluate there")
+    p.add_argument("--synthetic", action="store_true", help="use the toy generator instead of the simulator")
+    p.add_argument("--seeds", type=int, default=0, help="training seeds for Table 1 (default 3)")
+    p.add_argument("--epochs", type=int, default=0, help="maximum epochs per model")
+    p.add_argument("--max-minutes", type=float, default=0.0, help="training budget per model")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(handler=run_command)

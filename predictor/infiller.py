@@ -1,0 +1,213 @@
+"""Trained predictors behind the one `Infiller` interface (trackfuse.infill).
+
+`PredictorInfiller` wraps any checkpoint: LTrajDiff and MID are sampled with DDIM (default 10
+steps) or DDPM, the regression baselines run one forward pass. All windows of a call go through
+the network together (in chunks of `batch_size`), never one window at a time.
+
+Behaviour at the edges (documented, tested):
+- a window with no seen frame: NaN layouts (no anchor) for models with the visual input;
+  the "w/o visual" ablation predicts it from the phone alone;
+- a frame is "seen" for the model only when `mask` and `valid` are True and its layout is finite
+  (a seen box with NaN depth conditions nothing; its box is kept in the output, its depth is
+  predicted);
+- `phone` None: every reading counts as missing (normalised 0); a phone array with all 22
+  PHONE_CHANNELS is narrowed to the checkpoint's channel set; any other channel count raises;
+- windows shorter than the model's T are padded with hidden frames and cropped back; longer
+  ones raise ValueError (cut them into windows of T frames);
+- frame rate: the median frame interval must match the checkpoint's rate within 25 %
+  (ValueError otherwise, naming both rates).
+Seen frames come back exactly as given; spread (samples > 1) is the per-frame standard
+deviation over the samples (0 on seen frames).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from trackfuse.channels import PHONE_CHANNELS
+from trackfuse.infill import InfillBatch, Infiller, InfillResult
+from trackfuse.predictor.checkpoint import Checkpoint, load_checkpoint
+from trackfuse.predictor.scheduler import DDIMScheduler, DDPMScheduler, sample_loop
+
+
+class PredictorInfiller(Infiller):
+    """Fill gaps with a trained predictor checkpoint.
+
+    Args:
+        checkpoint: a loaded Checkpoint, or a path (None: the shipped LTrajDiff weights).
+        sampler: "ddim" or "ddpm" (diffusion models only).
+        steps: DDIM steps (more is slower and, up to a point, more accurate).
+        samples: samples per window; > 1 gives their mean and the per-frame spread.
+        eta: DDIM noise (0: deterministic).
+        write_back: write the seen frames back after every reverse step (inpainting).
+        seed: the sampler's noise seed (the same seed gives the same layouts).
+        batch_size: windows per forward pass (times `samples`).
+        threads: torch threads while filling (0: leave torch's setting).
+    """
+
+    def __init__(
+        self,
+        checkpoint: Checkpoint | str | Path | None = None,
+        *,
+        sampler: str = "ddim",
+        steps: int = 10,
+        samples: int = 1,
+        eta: float = 0.0,
+        write_back: bool = True,
+        seed: int = 0,
+        batch_size: int = 256,
+        device: str = "cpu",
+        threads: int = 0,
+    ) -> None:
+        ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
+        if samples < 1:
+            raise ValueError(f"samples must be >= 1, got {samples}")
+        if sampler not in ("ddim", "ddpm"):
+            raise ValueError(f"sampler must be 'ddim' or 'ddpm', got {sampler!r}")
+        self.ckpt = ckpt
+        self.model = ckpt.model.to(device).eval()
+        self.norm = ckpt.normalizer
+        self.cfg = ckpt.config
+        self.device = torch.device(device)
+        self.name = ckpt.name
+        self.samples, self.seed, self.batch_size, self.threads = samples, seed, batch_size, threads
+        self.write_back = write_back
+        self.diffusion = getattr(self.model, "kind", "") == "diffusion"
+        if self.diffusion:
+            k = self.cfg.diffusion_steps
+            if sampler == "ddpm":
+                self.scheduler: DDPMScheduler = DDPMScheduler(k, schedule=self.cfg.schedule)
+            else:
+                self.scheduler = DDIMScheduler(k, schedule=self.cfg.schedule, eta=eta)
+                self.scheduler.set_timesteps(steps)
+
+    # ------------------------------------------------------------------------- checks
+    def _phone(self, batch: InfillBatch, t_model: int) -> np.ndarray:
+        b, t = batch.shape
+        c = len(self.norm.channels)
+        if batch.phone is None:
+            phone = np.full((b, t, c), np.nan)
+        elif batch.phone.shape[2] == c:
+            phone = batch.phone
+        elif batch.phone.shape[2] == len(PHONE_CHANNELS):
+            phone = batch.phone[:, :, [PHONE_CHANNELS.index(ch) for ch in self.norm.channels]]
+        else:
+            raise ValueError(
+                f"phone has {batch.phone.shape[2]} channels; this checkpoint ({self.name}) was "
+                f"trained on {c}: {self.norm.channels} (or give all {len(PHONE_CHANNELS)} "
+                "PHONE_CHANNELS)"
+            )
+        return np.pad(phone, ((0, 0), (0, t_model - t), (0, 0)), constant_values=np.nan)
+
+    def _check_rate(self, batch: InfillBatch) -> None:
+        dt = np.diff(np.where(batch.valid, batch.times, np.nan), axis=1)
+        dt = dt[np.isfinite(dt) & (dt > 0)]
+        if len(dt) == 0:
+            return
+        model_dt = 1.0 / self.ckpt.window.frame_rate_hz
+        med = float(np.median(dt))
+        if abs(med - model_dt) > 0.25 * model_dt:
+            raise ValueError(
+                f"windows are at {1 / med:.3g} Hz but the checkpoint's model runs at "
+                f"{self.ckpt.window.frame_rate_hz:g} Hz; resample the track to the model rate"
+            )
+
+    # ------------------------------------------------------------------------- filling
+    @torch.inference_mode()
+    def fill(self, batch: InfillBatch) -> InfillResult:
+        b, t = batch.shape
+        t_model = self.cfg.length
+        if t > t_model:
+            raise ValueError(f"windows of {t} frames are longer than the model's {t_model}; cut them")
+        self._check_rate(batch)
+        finite = np.isfinite(batch.layouts).all(axis=2)
+        seen = batch.mask & batch.valid & finite  # (B, T)
+        lay = np.where(seen[..., None], batch.layouts, 0.0)
+        pad = ((0, 0), (0, t_model - t))
+        lay = np.pad(lay, (*pad, (0, 0)))
+        seen_m = np.pad(seen, pad)
+        phone = self._phone(batch, t_model)
+        mean = np.full((b, t_model, 5), np.nan)
+        spread = np.zeros((b, t_model, 5)) if (self.samples > 1 and self.diffusion) else None
+        old_threads = torch.get_num_threads()
+        if self.threads:
+            torch.set_num_threads(self.threads)
+        try:
+            gen = torch.Generator().manual_seed(self.seed)
+            for i in range(0, b, self.batch_size):
+                sl = slice(i, min(i + self.batch_size, b))
+                m, s = self._fill_chunk(lay[sl], seen_m[sl], phone[sl], gen)
+                mean[sl] = m
+                if spread is not None:
+                    spread[sl] = s
+        finally:
+            torch.set_num_threads(old_threads)
+        mean, spread = mean[:, :t], (spread[:, :t] if spread is not None else None)
+        if self.cfg.use_visual:
+            none = ~seen.any(axis=1)
+            mean[none] = np.nan
+            if spread is not None:
+                spread[none] = np.nan
+        # seen frames come back as given (finite components), padding frames NaN
+        keep = batch.mask[..., None] & np.isfinite(batch.layouts)
+        mean = np.where(keep, batch.layouts, mean)
+        if spread is not None:
+            spread = np.where(keep, 0.0, spread)
+        mean[~batch.valid] = np.nan
+        if spread is not None:
+            spread[~batch.valid] = np.nan
+        return InfillResult(mean, spread)
+
+    def _fill_chunk(
+        self, lay: np.ndarray, seen: np.ndarray, phone: np.ndarray, gen: torch.Generator
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        dev = self.device
+        lay_t = torch.as_tensor(lay, dtype=torch.float32, device=dev)
+        mask = torch.as_tensor(seen, device=dev)
+        ph = torch.as_tensor(phone, dtype=torch.float32, device=dev)
+        prep = self.norm.prepare(lay_t, mask, ph, absolute=not self.cfg.use_visual)
+        x = torch.nan_to_num(prep.x)
+        n, t = mask.shape
+        k = self.samples
+        if self.diffusion:
+            memory = self.model.encode(x, mask, prep.phone)  # (n, S, D)
+            memory = memory.repeat_interleave(k, dim=0)  # (n k, S, D)
+            use_wb = self.write_back and self.cfg.use_visual
+            y = sample_loop(
+                lambda y, kk: self.model.denoise(y, kk, memory),
+                self.scheduler,
+                (n * k, t, 5),
+                known=x.repeat_interleave(k, dim=0) if use_wb else None,
+                mask=mask.repeat_interleave(k, dim=0) if use_wb else None,
+                generator=gen,
+                device=dev,
+            ).view(n, k, t, 5)
+        else:
+            y = self.model.predict(x, mask, prep.phone, context=prep.context,
+                                   group=torch.zeros(n, dtype=torch.long, device=dev))[:, None]  # fmt: skip
+        out = self.norm.output(y.mean(dim=1), prep)  # (n, T, 5) pixels / metres
+        spread = None
+        if k > 1 and y.shape[1] > 1:
+            spread = self.norm.spread_from_model(y.std(dim=1), absolute=prep.absolute).cpu().numpy()
+        out = out.cpu().numpy().astype(np.float64)
+        out[..., 2:] = np.maximum(out[..., 2:], 1e-3)  # sizes and depth stay positive
+        return out, spread
+
+
+def load_infiller(path: str | Path | None = None, **kwargs) -> PredictorInfiller:  # noqa: ANN003
+    """`PredictorInfiller` for a checkpoint file (None: the shipped LTrajDiff weights)."""
+    return PredictorInfiller(path, **kwargs)
+
+
+class LTrajDiffInfiller(PredictorInfiller):
+    """The LTrajDiff filler (DDIM, 10 steps by default); refuses a checkpoint of another model."""
+
+    name = "ltrajdiff"
+
+    def __init__(self, checkpoint: Checkpoint | str | Path | None = None, **kwargs) -> None:  # noqa: ANN003
+        super().__init__(checkpoint, **kwargs)
+        if self.ckpt.name != "ltrajdiff":
+            raise ValueError(f"{self.ckpt.path}: holds {self.ckpt.name!r}, not an LTrajDiff checkpoint")

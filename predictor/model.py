@@ -1,0 +1,303 @@
+"""LTrajDiff: layout-sequence diffusion conditioned on the noisy phone signal (ACM MM 2023).
+
+The whole network, top to bottom (nanoGPT style). All tensors are in the normalised space of
+trackfuse.predictor.normalize (layouts relative to the last seen box, z-scored phone).
+
+    inputs per frame t:  x_t (5) the layout (only trusted where m_t = 1), m_t (1), s_t (C)
+    RMS   random mask, training only: r ~ U(0,1), floor(r T) frames hidden, >= 1 seen
+    TAM   FC -> transformer encoder -> FC over [interp(x * m), m, s]         -> e (B, T, D)
+    LEM   transformer encoder over the seen frames only (key padding mask),
+          mean over the seen frames                                          -> o (B, D)
+    MFM   (mu, sigma) = f(e);  z = sigma * g(o) + mu                          -> z (B, T, D)
+    denoiser  transformer decoder on the noisy layouts y_k + step embedding,
+          cross-attending to z, predicts eps                                 -> (B, T, 5)
+    loss  || eps_hat - eps ||^2 with y_k = sqrt(a_bar_k) x + sqrt(1 - a_bar_k) eps
+
+Switches (the ablations, by config, not by copies): use_rms, use_tam, use_lem, use_mfm,
+use_mobile, use_visual. MID (a baseline) is this network with TAM, LEM and MFM off: the
+decoder then attends to one FC embedding of the concatenated input per frame.
+The sampler lives in trackfuse.predictor.scheduler.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from trackfuse.predictor.windows import _check_bounds
+
+LAYOUT_DIM = 5
+
+
+@dataclass(frozen=True, kw_only=True)
+class LTrajDiffConfig:
+    """LTrajDiff hyper-parameters (CPU-sized defaults; the prototype used width 512).
+
+    Attributes:
+        length: window length T.
+        phone_dim: number of phone channels C.
+        d_model: transformer width D; n_heads: attention heads (divides d_model).
+        n_enc_layers: layers of TAM and of LEM; n_dec_layers: denoiser decoder layers.
+        d_ff: feed-forward width; dropout: dropout probability.
+        diffusion_steps: K of the forward process; schedule: "cosine" or "linear" betas.
+        use_rms: train with the random mask strategy (off: a fixed ratio `fixed_mask_ratio`
+            of shuffled positions, MAE style).
+        use_tam / use_lem / use_mfm: the modules (off: see the module docstring).
+        use_mobile: feed the phone signal; use_visual: feed the seen layouts (off: the model
+            predicts from the phone alone, layouts normalised absolutely).
+    """
+
+    length: int = field(default=50, metadata={"bounds": (2, 1000)})
+    phone_dim: int = field(default=22, metadata={"bounds": (0, 256)})
+    d_model: int = field(default=64, metadata={"bounds": (8, 1024)})
+    n_heads: int = field(default=4, metadata={"bounds": (1, 32)})
+    n_enc_layers: int = field(default=2, metadata={"bounds": (1, 12)})
+    n_dec_layers: int = field(default=2, metadata={"bounds": (1, 12)})
+    d_ff: int = field(default=128, metadata={"bounds": (8, 4096)})
+    dropout: float = field(default=0.1, metadata={"bounds": (0.0, 0.9)})
+    diffusion_steps: int = field(default=1000, metadata={"bounds": (2, 10000)})
+    schedule: str = "cosine"
+    use_rms: bool = True
+    fixed_mask_ratio: float = field(default=0.75, metadata={"bounds": (0.0, 0.98)})
+    use_tam: bool = True
+    use_lem: bool = True
+    use_mfm: bool = True
+    use_mobile: bool = True
+    use_visual: bool = True
+
+    def __post_init__(self) -> None:
+        _check_bounds(self)
+        if self.d_model % self.n_heads:
+            raise ValueError(f"d_model {self.d_model} must be divisible by n_heads {self.n_heads}")
+        if self.schedule not in ("cosine", "linear"):
+            raise ValueError(f"schedule must be 'cosine' or 'linear', got {self.schedule!r}")
+        if not (self.use_mobile or self.use_visual):
+            raise ValueError("at least one of use_mobile and use_visual must be on")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# ----------------------------------------------------------------------------- masks
+def random_mask(
+    batch: int,
+    length: int,
+    *,
+    generator: torch.Generator | None = None,
+    ratio: float | None = None,
+    device: torch.device | str = "cpu",
+) -> torch.Tensor:
+    """RMS: (B, T) bool, True = seen. Per window r ~ U(0,1) (or the fixed `ratio`),
+    round(r T) positions hidden, positions shuffled, at least one frame seen."""
+    if ratio is None:
+        r = torch.rand(batch, generator=generator)
+    else:
+        r = torch.full((batch,), float(ratio))
+    n_hidden = torch.clamp((r * length).floor().long(), max=length - 1)  # (B,)
+    ranks = torch.rand(batch, length, generator=generator).argsort(dim=1).argsort(dim=1)
+    return (ranks >= n_hidden[:, None]).to(device)  # (B, T): the n_hidden lowest ranks hidden
+
+
+def interpolate_masked(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Fill hidden frames by linear interpolation between the seen ones, constant beyond
+    the first / last seen frame; rows with no seen frame become 0.
+
+    Args:
+        x: (B, T, D); mask: (B, T) bool (True = seen).
+    Returns:
+        (B, T, D), equal to x on seen frames. Vectorised (cummax), no Python loop over B.
+    """
+    b, t, d = x.shape
+    idx = torch.arange(t, device=x.device).expand(b, t)  # (B, T)
+    prev = torch.where(mask, idx, torch.full_like(idx, -1)).cummax(dim=1).values  # (B, T)
+    nxt = torch.where(mask, idx, torch.full_like(idx, t)).flip(1).cummin(dim=1).values.flip(1)
+    has_prev, has_next = prev >= 0, nxt < t
+    p = torch.where(has_prev, prev, torch.where(has_next, nxt, torch.zeros_like(nxt)))
+    n = torch.where(has_next, nxt, p)
+    xp = x.gather(1, p[..., None].expand(b, t, d))  # (B, T, D)
+    xn = x.gather(1, n[..., None].expand(b, t, d))
+    span = (n - p).clamp(min=1).to(x.dtype)
+    w = ((idx - p).to(x.dtype) / span).clamp(0.0, 1.0)[..., None]  # (B, T, 1)
+    out = xp + w * (xn - xp)
+    out = torch.where(mask[..., None], x, out)
+    return torch.where(mask.any(dim=1)[:, None, None], out, torch.zeros_like(out))
+
+
+# ----------------------------------------------------------------------------- blocks
+def sinusoidal_embedding(k: torch.Tensor, dim: int) -> torch.Tensor:
+    """(B,) integer steps -> (B, dim) sinusoidal features (Vaswani et al.)."""
+    half = dim // 2
+    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, device=k.device) / max(half - 1, 1))
+    args = k.float()[:, None] * freqs[None]  # (B, half)
+    emb = torch.cat([args.sin(), args.cos()], dim=1)
+    return F.pad(emb, (0, dim - emb.shape[1]))
+
+
+def encoder(cfg: LTrajDiffConfig, n_layers: int) -> nn.TransformerEncoder:
+    layer = nn.TransformerEncoderLayer(
+        cfg.d_model, cfg.n_heads, cfg.d_ff, cfg.dropout, batch_first=True, norm_first=True
+    )
+    return nn.TransformerEncoder(layer, n_layers, enable_nested_tensor=False)
+
+
+class TAM(nn.Module):
+    """Temporal Alignment Module: FC -> transformer encoder -> FC over all T frames."""
+
+    def __init__(self, cfg: LTrajDiffConfig, in_dim: int) -> None:
+        super().__init__()
+        self.fc_in = nn.Linear(in_dim, cfg.d_model)
+        self.pos = nn.Parameter(torch.zeros(1, cfg.length, cfg.d_model))
+        self.encoder = encoder(cfg, cfg.n_enc_layers) if cfg.use_tam else None
+        self.fc_out = nn.Linear(cfg.d_model, cfg.d_model)
+        nn.init.normal_(self.pos, std=0.02)
+
+    def forward(self, inp: torch.Tensor) -> torch.Tensor:
+        h = self.fc_in(inp) + self.pos[:, : inp.shape[1]]  # (B, T, D)
+        if self.encoder is not None:
+            h = self.encoder(h)  # (B, T, D)
+        return self.fc_out(h)  # (B, T, D)
+
+
+class LEM(nn.Module):
+    """Layout Extracting Module: a transformer encoder over the seen frames only (key padding
+    mask, so the variable count needs no loop), mean-pooled over the seen frames."""
+
+    def __init__(self, cfg: LTrajDiffConfig) -> None:
+        super().__init__()
+        self.fc_in = nn.Linear(LAYOUT_DIM, cfg.d_model)
+        self.pos = nn.Parameter(torch.zeros(1, cfg.length, cfg.d_model))
+        self.encoder = encoder(cfg, cfg.n_enc_layers)
+        nn.init.normal_(self.pos, std=0.02)
+
+    def forward(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """x (B, T, 5), mask (B, T) -> o (B, D)."""
+        # a row with no seen frame would make attention NaN: let it attend to frame 0 (its
+        # output is discarded by the filler, which returns NaN for such windows)
+        none = ~mask.any(dim=1)
+        mask = mask.clone()
+        mask[none, 0] = True
+        h = self.fc_in(x * mask[..., None]) + self.pos[:, : x.shape[1]]  # (B, T, D)
+        h = self.encoder(h, src_key_padding_mask=~mask)  # (B, T, D); hidden frames ignored
+        m = mask[..., None].to(h.dtype)
+        return (h * m).sum(dim=1) / m.sum(dim=1)  # (B, D): mean over the seen frames
+
+
+class MFM(nn.Module):
+    """Modality Fusion Module: (mu, sigma) = f(e); z = sigma * g(o) + mu."""
+
+    def __init__(self, cfg: LTrajDiffConfig) -> None:
+        super().__init__()
+        self.f = nn.Linear(cfg.d_model, 2 * cfg.d_model)
+        self.g = nn.Sequential(nn.Linear(cfg.d_model, cfg.d_model), nn.GELU(), nn.Linear(cfg.d_model, cfg.d_model))
+
+    def forward(self, e: torch.Tensor, o: torch.Tensor) -> torch.Tensor:
+        mu, s = self.f(e).chunk(2, dim=-1)  # (B, T, D) each
+        sigma = F.softplus(s) + 1e-4
+        return sigma * self.g(o)[:, None] + mu  # (B, T, D)
+
+
+class Denoiser(nn.Module):
+    """Transformer decoder over the noisy layouts y_k (+ step embedding), cross-attending to
+    the condition z; predicts the noise eps."""
+
+    def __init__(self, cfg: LTrajDiffConfig) -> None:
+        super().__init__()
+        d = cfg.d_model
+        self.fc_in = nn.Linear(LAYOUT_DIM, d)
+        self.pos = nn.Parameter(torch.zeros(1, cfg.length, d))
+        self.step = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, d))
+        layer = nn.TransformerDecoderLayer(d, cfg.n_heads, cfg.d_ff, cfg.dropout, batch_first=True, norm_first=True)
+        self.decoder = nn.TransformerDecoder(layer, cfg.n_dec_layers)
+        self.norm = nn.LayerNorm(d)
+        self.fc_out = nn.Linear(d, LAYOUT_DIM)
+        self.d = d
+        nn.init.normal_(self.pos, std=0.02)
+
+    def forward(self, y: torch.Tensor, k: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
+        """y (B, T, 5), k (B,) steps, memory (B, S, D) -> eps_hat (B, T, 5)."""
+        temb = self.step(sinusoidal_embedding(k, self.d))  # (B, D)
+        h = self.fc_in(y) + self.pos[:, : y.shape[1]] + temb[:, None]  # (B, T, D)
+        h = self.decoder(h, memory + temb[:, None])  # (B, T, D)
+        return self.fc_out(self.norm(h))  # (B, T, 5)
+
+
+# ----------------------------------------------------------------------------- model
+class LTrajDiff(nn.Module):
+    """The conditional noise predictor. `encode` once per window, `denoise` once per step."""
+
+    kind = "diffusion"
+
+    def __init__(self, cfg: LTrajDiffConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        in_dim = (LAYOUT_DIM + 1 if cfg.use_visual else 0) + (cfg.phone_dim if cfg.use_mobile else 0)
+        if in_dim == 0:
+            raise ValueError("LTrajDiff needs an input: phone_dim is 0 and use_visual is off")
+        self.tam = TAM(cfg, in_dim)
+        self.lem = LEM(cfg) if (cfg.use_lem and cfg.use_visual) else None
+        self.mfm = MFM(cfg) if (cfg.use_mfm and self.lem is not None) else None
+        self.denoiser = Denoiser(cfg)
+        from trackfuse.predictor.scheduler import DDPMScheduler
+
+        self.train_scheduler = DDPMScheduler(cfg.diffusion_steps, schedule=cfg.schedule)
+
+    def condition_input(self, x: torch.Tensor, mask: torch.Tensor, phone: torch.Tensor) -> torch.Tensor:
+        """The per-frame TAM input: [interp(x on seen frames) (5), m (1)] and/or s (C)."""
+        parts = []
+        if self.cfg.use_visual:
+            parts += [interpolate_masked(x, mask), mask[..., None].to(x.dtype)]
+        if self.cfg.use_mobile:
+            parts.append(phone)
+        return torch.cat(parts, dim=-1)  # (B, T, in_dim)
+
+    def encode(self, x: torch.Tensor, mask: torch.Tensor, phone: torch.Tensor) -> torch.Tensor:
+        """x (B, T, 5) (only seen frames read), mask (B, T), phone (B, T, C) -> memory (B, S, D)."""
+        x = torch.where(mask[..., None], x, torch.zeros_like(x))  # hidden frames never leak
+        x = torch.nan_to_num(x)
+        e = self.tam(self.condition_input(x, mask, phone))  # (B, T, D)
+        if self.lem is None:
+            return e
+        o = self.lem(x, mask)  # (B, D)
+        if self.mfm is None:
+            return torch.cat([e, o[:, None]], dim=1)  # (B, T + 1, D): plain concatenation
+        return self.mfm(e, o)  # (B, T, D)
+
+    def denoise(self, y: torch.Tensor, k: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
+        return self.denoiser(y, k, memory)
+
+    def forward(self, *args, **kwargs) -> torch.Tensor:  # noqa: ANN002, ANN003
+        """The training loss (so DistributedDataParallel's forward hooks see it)."""
+        return self.loss(*args, **kwargs)
+
+    def training_mask(self, batch: int, generator: torch.Generator | None) -> torch.Tensor:
+        ratio = None if self.cfg.use_rms else self.cfg.fixed_mask_ratio
+        return random_mask(batch, self.cfg.length, generator=generator, ratio=ratio)
+
+    def loss(
+        self,
+        x0: torch.Tensor,
+        mask: torch.Tensor,
+        phone: torch.Tensor,
+        *,
+        context: torch.Tensor | None = None,
+        group: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """L2 noise-prediction loss: one random step k per window. x0 (B, T, 5) normalised."""
+        del context, group
+        b = x0.shape[0]
+        k = torch.randint(0, self.cfg.diffusion_steps, (b,), generator=generator).to(x0.device)
+        eps = torch.randn(x0.shape, generator=generator).to(x0.device)
+        y = self.train_scheduler.add_noise(x0, eps, k)  # y_k = sqrt(a_bar) x0 + sqrt(1-a_bar) eps
+        eps_hat = self.denoise(y, k, self.encode(x0, mask, phone))
+        return F.mse_loss(eps_hat, eps)
+
+
+def mid_config(**kw) -> LTrajDiffConfig:
+    """MID baseline: a transformer diffusion model conditioned on the concatenated input,
+    without TAM's encoder, LEM and MFM."""
+    return LTrajDiffConfig(**{"use_tam": False, "use_lem": False, "use_mfm": False, **kw})

@@ -1,0 +1,403 @@
+"""One training loop for LTrajDiff, MID and every learned baseline.
+
+    python -m trackfuse.predictor.train --model ltrajdiff --data corpus/train --out model.pt
+    torchrun --nproc_per_node 2 -m trackfuse.predictor.train --model ltrajdiff ...
+
+Per epoch: shuffle (seeded), RMS masks drawn per batch, Adam + exponential decay (the paper's
+lr 1e-3, gamma 0.98), validation on fixed masks and fixed noise (so the number is comparable
+between epochs), a checkpoint written atomically with the best weights and the full training
+state, early stopping after `patience` epochs without improvement. `--resume` continues from
+the training state exactly: the same weights come out as from an uninterrupted run.
+
+Distributed: under torchrun (WORLD_SIZE > 1) the model is wrapped in DistributedDataParallel
+(gloo on CPU, NCCL on CUDA); every rank draws the same permutation and takes its own slice of
+each batch, so the global batch is `batch_size`; rank 0 writes the checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn as nn
+
+from trackfuse.predictor.checkpoint import (
+    MODEL_NAMES,
+    build_model,
+    make_config,
+    read_payload,
+    save_checkpoint,
+)
+from trackfuse.predictor.normalize import Normalizer
+from trackfuse.predictor.windows import (
+    WindowConfig,
+    Windows,
+    _check_bounds,
+    load_windows,
+    split_by_scene,
+)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """Training settings.
+
+    Attributes:
+        epochs: maximum epochs; patience: epochs without a better validation loss before
+            stopping (larger trains longer on a plateau); min_delta: the relative decrease
+            that counts as better (larger stops sooner).
+        batch_size: windows per optimiser step (global, over all ranks).
+        lr, lr_gamma: Adam learning rate and its per-epoch exponential decay.
+        weight_decay: Adam L2 penalty; grad_clip: max gradient norm (0: off).
+        seed: seeds the model init, shuffling, masks and noise.
+        val_fraction: share of scenes held out when no validation data is given.
+        max_minutes: wall-clock budget; training stops after the epoch that passes it
+            (0: none).
+        device: "cpu" or "cuda[:i]".
+        group_batches: batch the windows of one scene window together (HiVT-lite's
+            cross-agent attention needs partners in the batch).
+    """
+
+    epochs: int = field(default=30, metadata={"bounds": (1, 100000)})
+    patience: int = field(default=5, metadata={"bounds": (1, 100000)})
+    min_delta: float = field(default=1e-3, metadata={"bounds": (0.0, 1.0)})
+    batch_size: int = field(default=256, metadata={"bounds": (1, 65536)})
+    lr: float = field(default=1e-3, metadata={"bounds": (1e-7, 1.0)})
+    lr_gamma: float = field(default=0.98, metadata={"bounds": (0.5, 1.0)})
+    weight_decay: float = field(default=0.0, metadata={"bounds": (0.0, 1.0)})
+    grad_clip: float = field(default=1.0, metadata={"bounds": (0.0, 1e6)})
+    seed: int = field(default=0, metadata={"bounds": (0, 2**31 - 1)})
+    val_fraction: float = field(default=0.1, metadata={"bounds": (0.0, 0.9)})
+    max_minutes: float = field(default=0.0, metadata={"bounds": (0.0, 1e6)})
+    device: str = "cpu"
+    group_batches: bool = False
+
+    def __post_init__(self) -> None:
+        _check_bounds(self)
+
+
+@dataclass
+class TrainResult:
+    best_val: float
+    epochs_run: int
+    stopped_early: bool
+    history: list[dict]
+    path: Path | None
+    model: nn.Module | None = None  # the trained network, best weights loaded, eval mode
+
+
+def _rank_world() -> tuple[int, int]:
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
+def _tensors(windows: Windows, device: torch.device) -> dict[str, torch.Tensor]:
+    return {
+        "layouts": torch.as_tensor(windows.layouts, dtype=torch.float32, device=device),
+        "phone": torch.as_tensor(windows.phone, dtype=torch.float32, device=device),
+        "group": torch.as_tensor(windows.group, dtype=torch.long, device=device),
+    }
+
+
+def _batches(n: int, batch_size: int, gen: torch.Generator, group: torch.Tensor | None) -> list[torch.Tensor]:
+    """Index batches of one epoch; with `group`, whole groups are kept together."""
+    if group is None:
+        perm = torch.randperm(n, generator=gen)
+        return [perm[i : i + batch_size] for i in range(0, n, batch_size)]
+    groups = torch.unique(group.cpu())
+    order = groups[torch.randperm(len(groups), generator=gen)]
+    members = {int(g): torch.nonzero(group.cpu() == g).flatten() for g in order}
+    out, cur, size = [], [], 0
+    for g in order.tolist():
+        cur.append(members[g])
+        size += len(members[g])
+        if size >= batch_size:
+            out.append(torch.cat(cur))
+            cur, size = [], 0
+    if cur:
+        out.append(torch.cat(cur))
+    return out
+
+
+def _model_inputs(model: nn.Module, norm: Normalizer, data: dict, idx: torch.Tensor, mask: torch.Tensor) -> dict:
+    cfg = model.cfg  # type: ignore[attr-defined]
+    prep = norm.prepare(data["layouts"][idx], mask, data["phone"][idx], absolute=not cfg.use_visual)
+    return {"x": prep.x, "mask": mask, "phone": prep.phone, "context": prep.context, "group": data["group"][idx]}
+
+
+@torch.no_grad()
+def evaluate_loss(model: nn.Module, norm: Normalizer, windows: Windows, *, seed: int = 12345, batch_size: int = 512) -> float:
+    """Mean training loss on fixed RMS masks and fixed noise (deterministic), model in eval mode."""
+    was_training = model.training
+    model.eval()
+    device = next(model.parameters()).device
+    data = _tensors(windows, device)
+    gen = torch.Generator().manual_seed(seed)
+    total, count = 0.0, 0
+    for i in range(0, len(windows), batch_size):
+        idx = torch.arange(i, min(i + batch_size, len(windows)), device=device)
+        mask = model.training_mask(len(idx), gen).to(device)  # type: ignore[attr-defined]
+        inp = _model_inputs(model, norm, data, idx, mask)
+        loss = model.loss(inp["x"], inp["mask"], inp["phone"], context=inp["context"],  # type: ignore[attr-defined]
+                          group=inp["group"], generator=gen)  # fmt: skip
+        total += float(loss) * len(idx)
+        count += len(idx)
+    model.train(was_training)
+    return total / max(count, 1)
+
+
+def _rng_state(gen: torch.Generator) -> dict:
+    return {"generator": gen.get_state(), "torch": torch.get_rng_state()}
+
+
+def train(
+    name: str,
+    train_windows: Windows,
+    val_windows: Windows,
+    *,
+    model_overrides: dict | None = None,
+    cfg: TrainConfig = TrainConfig(),
+    window: WindowConfig | None = None,
+    out: str | Path | None = None,
+    resume: bool = False,
+    data_description: dict | None = None,
+    progress: bool = True,
+    normalizer: Normalizer | None = None,
+) -> TrainResult:
+    """Train model `name` ("ltrajdiff", "mid" or a baseline) and write checkpoint `out`.
+
+    Args:
+        train_windows / val_windows: windows (the normaliser is fitted on train_windows,
+            unless `normalizer` is given).
+        model_overrides: config fields (e.g. {"use_lem": False}); length and phone_dim are
+            set from the data.
+        resume: continue from the training state stored in `out` (ValueError when the
+            stored run does not match this model / data shape).
+    Returns:
+        TrainResult; the checkpoint at `out` holds the best weights.
+    """
+    if len(train_windows) == 0:
+        raise ValueError("no training windows")
+    if len(val_windows) == 0:
+        raise ValueError("no validation windows (give validation data or a larger val_fraction)")
+    rank, world = _rank_world()
+    device = torch.device(cfg.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda asked for, but torch has no CUDA device here")
+    overrides = {**(model_overrides or {}), "length": train_windows.length,
+                 "phone_dim": len(train_windows.channels)}  # fmt: skip
+    model_cfg = make_config(name, **overrides)
+    window = window or WindowConfig(length=train_windows.length, channels=train_windows.channels)
+    torch.manual_seed(cfg.seed)
+    model = build_model(name, model_cfg).to(device)
+    norm = normalizer or Normalizer.fit(train_windows, seed=cfg.seed)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.lr_gamma)
+    gen = torch.Generator().manual_seed(cfg.seed + 1)
+    history: list[dict] = []
+    start_epoch, best_val, bad_epochs = 0, math.inf, 0
+    best_state = copy.deepcopy(model.state_dict())
+    out = Path(out) if out is not None else None
+    if resume:
+        if out is None or not out.is_file():
+            raise FileNotFoundError(f"--resume: no checkpoint at {out}")
+        payload = read_payload(out)
+        ts = payload.get("train_state")
+        if payload["model"] != name or ts is None:
+            raise ValueError(f"{out}: holds model {payload['model']!r} without a training state for {name!r}")
+        if payload["config"] != model_cfg.to_dict():
+            raise ValueError(f"{out}: model config differs from this run; cannot resume")
+        norm = Normalizer.from_dict(payload["normalizer"])
+        model.load_state_dict(ts["model"])
+        opt.load_state_dict(ts["optimizer"])
+        sched.load_state_dict(ts["lr_scheduler"])
+        gen.set_state(ts["rng"]["generator"])
+        torch.set_rng_state(ts["rng"]["torch"])
+        best_state = payload["state_dict"]
+        start_epoch, best_val, bad_epochs = int(ts["epoch"]), float(ts["best_val"]), int(ts["bad_epochs"])
+        history = json.loads(ts["history"])
+    net: nn.Module = model
+    if world > 1:
+        net = nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+    data = _tensors(train_windows, device)
+    t_start = time.monotonic()
+    stopped_early = False
+    epoch = start_epoch
+    desc = {"train_windows": len(train_windows), "val_windows": len(val_windows),
+            **(data_description or {}), "train": asdict(cfg)}  # fmt: skip
+    for epoch in range(start_epoch, cfg.epochs):
+        if bad_epochs >= cfg.patience:
+            stopped_early = True
+            break
+        model.train()
+        batches = _batches(len(train_windows), cfg.batch_size, gen,
+                           data["group"] if cfg.group_batches else None)  # fmt: skip
+        bar = batches
+        if progress and rank == 0:
+            from tqdm import tqdm
+
+            bar = tqdm(batches, desc=f"{name} epoch {epoch + 1}/{cfg.epochs}", leave=False, file=sys.stderr)
+        total, count = 0.0, 0
+        for idx in bar:
+            mask_all = model.training_mask(len(idx), gen)  # same draws on every rank
+            step_gen = torch.Generator().manual_seed(int(torch.randint(0, 2**62, (1,), generator=gen)))
+            part = slice(rank, None, world)  # this rank's share of the global batch
+            idx_r, mask_r = idx[part].to(device), mask_all[part].to(device)
+            if len(idx_r) == 0:
+                continue
+            inp = _model_inputs(model, norm, data, idx_r, mask_r)
+            loss = net(inp["x"], inp["mask"], inp["phone"], context=inp["context"],
+                       group=inp["group"], generator=step_gen)  # fmt: skip
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if cfg.grad_clip > 0:
+                nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            total += float(loss.detach()) * len(idx_r)
+            count += len(idx_r)
+        sched.step()
+        val = evaluate_loss(model, norm, val_windows)
+        improved = val < best_val * (1.0 - cfg.min_delta) if math.isfinite(best_val) else True
+        if improved:
+            best_val, bad_epochs = val, 0
+            best_state = copy.deepcopy(model.state_dict())
+        else:
+            bad_epochs += 1
+        history.append({"epoch": epoch + 1, "train_loss": total / max(count, 1), "val_loss": val,
+                        "lr": opt.param_groups[0]["lr"], "seconds": round(time.monotonic() - t_start, 2)})  # fmt: skip
+        if progress and rank == 0:
+            print(f"{name} epoch {epoch + 1}: train {history[-1]['train_loss']:.4f} val {val:.4f}"
+                  f"{' *' if improved else ''}", file=sys.stderr)  # fmt: skip
+        if out is not None and rank == 0:
+            train_state = {
+                "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+                "optimizer": opt.state_dict(), "lr_scheduler": sched.state_dict(),
+                "rng": _rng_state(gen), "epoch": epoch + 1, "best_val": best_val,
+                "bad_epochs": bad_epochs, "history": json.dumps(history),
+            }  # fmt: skip
+            save_checkpoint(out, name=name, model=model, normalizer=norm, window=window,
+                            data=desc, train_state=train_state, state_dict=best_state)  # fmt: skip
+        if cfg.max_minutes and time.monotonic() - t_start > 60 * cfg.max_minutes:
+            epoch += 1
+            break
+    else:
+        epoch = cfg.epochs
+    if world > 1:
+        dist.barrier()
+    model.load_state_dict(best_state)
+    model.eval()
+    return TrainResult(best_val, epoch - start_epoch if history else 0, stopped_early, history, out, model)
+
+
+# ----------------------------------------------------------------------------- command line
+def parse_overrides(items: Sequence[str]) -> dict:
+    """["d_model=32", "use_lem=false"] -> {"d_model": 32, "use_lem": False}."""
+    out: dict = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        low = value.strip().lower()
+        if low in ("true", "false"):
+            out[key] = low == "true"
+            continue
+        try:
+            out[key] = int(value)
+        except ValueError:
+            try:
+                out[key] = float(value)
+            except ValueError:
+                out[key] = value
+    return out
+
+
+def add_train_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", default="ltrajdiff", choices=MODEL_NAMES, help="model to train")
+    p.add_argument("--data", required=True, nargs="+", help="sequence folder(s) (simulate-corpus or converted Vi-Fi)")
+    p.add_argument("--val-data", nargs="+", default=None, help="validation folders (default: hold out scenes of --data)")
+    p.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--patience", type=int, default=5, help="epochs without improvement before stopping")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-minutes", type=float, default=0.0, help="stop after the epoch passing this budget")
+    p.add_argument("--device", default="cpu", help="cpu or cuda[:i]")
+    p.add_argument("--resume", action="store_true", help="continue the run stored in --out")
+    p.add_argument("--window", type=int, default=50, help="window length T (frames)")
+    p.add_argument("--stride", type=int, default=10, help="frames between window starts")
+    p.add_argument("--frame-rate", type=float, default=10.0, help="model frame rate (Hz)")
+    p.add_argument("--channels", default="all", help="phone channels: all, imu, wifi, or a comma list")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="model config fields, e.g. d_model=32 use_lem=false")  # fmt: skip
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0: leave the default)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def parse_channels(text: str) -> tuple[str, ...]:
+    from trackfuse.channels import IMU_CHANNELS, PHONE_CHANNELS, WIFI_CHANNELS
+
+    presets = {"all": PHONE_CHANNELS, "imu": IMU_CHANNELS, "wifi": WIFI_CHANNELS}
+    if text in presets:
+        return tuple(presets[text])
+    return tuple(c.strip() for c in text.split(",") if c.strip())
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    """The body of `trackfuse train` and of `python -m trackfuse.predictor.train`."""
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    created = False
+    if world > 1 and not dist.is_initialized():
+        created = True
+        backend = "nccl" if args.device.startswith("cuda") else "gloo"
+        dist.init_process_group(backend)
+        if args.device.startswith("cuda"):
+            args.device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
+    try:
+        window = WindowConfig(length=args.window, stride=args.stride, frame_rate_hz=args.frame_rate,
+                              channels=parse_channels(args.channels))  # fmt: skip
+        cfg = TrainConfig(epochs=args.epochs, patience=args.patience, batch_size=args.batch_size, lr=args.lr,
+                          seed=args.seed, max_minutes=args.max_minutes, device=args.device,
+                          group_batches=args.model == "hivt")  # fmt: skip
+        windows = load_windows(args.data, window)
+        if args.val_data:
+            train_w, val_w = windows, load_windows(args.val_data, window)
+        else:
+            train_w, val_w = split_by_scene(windows, cfg.val_fraction, cfg.seed)
+        desc = {"data": [str(Path(d)) for d in args.data],
+                "val_data": [str(Path(d)) for d in args.val_data] if args.val_data else "held-out scenes",
+                "scenes": len(windows.scenes)}  # fmt: skip
+        result = train(args.model, train_w, val_w, model_overrides=parse_overrides(args.set), cfg=cfg,
+                       window=window, out=args.out, resume=args.resume, data_description=desc,
+                       progress=not args.quiet)  # fmt: skip
+        if _rank_world()[0] == 0:
+            print(f"{args.model}: best validation loss {result.best_val:.4f} after "
+                  f"{len(result.history)} epochs -> {args.out}")  # fmt: skip
+    finally:
+        if created and dist.is_initialized():
+            dist.destroy_process_group()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m trackfuse.predictor.train", description=__doc__.splitlines()[0])
+    add_train_arguments(parser)
+    return run_from_args(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

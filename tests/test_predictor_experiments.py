@@ -1,0 +1,47 @@
+"""`trackfuse experiments predictor --quick`: the whole protocol, small."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from trackfuse.cli import main as cli_main
+from trackfuse.predictor.experiments import fixed_masks
+
+
+def test_fixed_masks() -> None:
+    r = fixed_masks(200, 50, "random")
+    assert r.sum(axis=1).min() >= 1
+    np.testing.assert_array_equal(r, fixed_masks(200, 50, "random"))  # the same masks every run
+    assert (fixed_masks(10, 50, "10_of_50").sum(axis=1) == 10).all()
+    assert (fixed_masks(10, 50, "1_of_50").sum(axis=1) == 1).all()
+
+
+def test_quick_protocol_writes_every_table_and_caches(tmp_path, capsys) -> None:
+    out = tmp_path / "exp"
+    args = ["experiments", "predictor", "--out", str(out), "--quick", "--synthetic", "--quiet"]
+    assert cli_main(args) == 0
+    s = json.loads((out / "predictor.json").read_text())
+    assert set(s["table1"]) == {"linear", "lstm", "xtranslator", "transformer", "unet", "mid", "hivt", "ltrajdiff"}
+    assert set(s["table3"]) == {"w/o RMS", "w/o MFM", "w/o TAM", "w/o LEM", "full"}
+    assert set(s["table4"]) == {"w/o mobile", "w/o visual", "full"}
+    assert set(s["sampler"]) == {"DDPM 100", "DDIM 5", "DDIM 10", "DDIM 20", "DDIM 50"}
+    for row in s["table1"].values():
+        assert np.isfinite(row["mse_t"][0]) and 0 <= row["iou_d"][0] <= row["iou_d_clamped"][0] <= 1
+    md = (out / "predictor.md").read_text()
+    assert "Table 1" in md and "Table 4" in md and "ms per 32 windows" in md
+    assert (out / "examples.png").stat().st_size > 1000
+    n_models = len(list((out / "models").glob("*.pt")))
+    assert n_models == 7 + 4 + 2  # learned table-1 models + ablations + modalities
+    # a second run reuses every cached model and result
+    stamp = {p: p.stat().st_mtime_ns for p in (out / "models").glob("*.pt")}
+    assert cli_main(args) == 0
+    assert {p: p.stat().st_mtime_ns for p in (out / "models").glob("*.pt")} == stamp
+    assert json.loads((out / "predictor.json").read_text())["table1"] == s["table1"]
+    capsys.readouterr()
+
+
+def test_experiments_command_lists_suites(capsys) -> None:
+    assert cli_main(["experiments"]) == 2
+    assert "predictor" in capsys.readouterr().out

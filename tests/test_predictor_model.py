@@ -1,0 +1,174 @@
+"""LTrajDiff network, RMS, interpolation, the scheduler (trackfuse.predictor.model / scheduler)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from trackfuse.predictor.model import (
+    LEM,
+    LTrajDiff,
+    LTrajDiffConfig,
+    interpolate_masked,
+    mid_config,
+    random_mask,
+)
+from trackfuse.predictor.scheduler import (
+    DDIMScheduler,
+    DDPMScheduler,
+    apply_conditioning,
+    beta_schedule,
+    sample_loop,
+)
+
+SMALL = {"d_model": 16, "d_ff": 32, "n_heads": 2, "n_enc_layers": 1, "n_dec_layers": 1,
+         "length": 20, "phone_dim": 3, "diffusion_steps": 50, "dropout": 0.0}  # fmt: skip
+
+
+def test_random_mask_strategy() -> None:
+    gen = torch.Generator().manual_seed(0)
+    m = random_mask(4000, 50, generator=gen)
+    seen = m.sum(dim=1)
+    assert seen.min() >= 1 and seen.max() == 50  # never empty
+    # r ~ U(0,1): the seen count is close to uniform over 1..50
+    assert abs(seen.float().mean().item() - 25.5) < 1.0
+    assert (seen == 1).sum() > 40  # single-frame inputs do occur
+    # positions shuffled: every frame is hidden about as often
+    per_frame = m.float().mean(dim=0)
+    assert per_frame.max() - per_frame.min() < 0.1
+    fixed = random_mask(100, 40, generator=gen, ratio=0.75)
+    assert torch.all(fixed.sum(dim=1) == 10)
+
+
+def test_interpolate_masked_linear_and_constant_ends() -> None:
+    x = torch.tensor([[[0.0], [2.0], [0.0], [0.0], [8.0], [0.0]], [[5.0]] * 6])
+    m = torch.tensor([[False, True, False, False, True, False], [False] * 6])
+    out = interpolate_masked(x, m)
+    torch.testing.assert_close(out[0, :, 0], torch.tensor([2.0, 2.0, 4.0, 6.0, 8.0, 8.0]))
+    assert torch.all(out[1] == 0)  # no seen frame
+
+
+def test_lem_reads_only_seen_frames_and_matches_a_loop() -> None:
+    torch.manual_seed(0)
+    cfg = LTrajDiffConfig(**SMALL)
+    lem = LEM(cfg).eval()
+    x = torch.randn(3, 20, 5)
+    m = torch.rand(3, 20) > 0.6
+    m[:, 0] = True
+    o = lem(x, m)
+    x2 = torch.where(m[..., None], x, torch.randn_like(x) * 100)  # change the hidden frames
+    torch.testing.assert_close(lem(x2, m), o)
+    for i in range(3):  # a Python loop over the visible frames gives the same pooled feature
+        idx = torch.nonzero(m[i]).flatten()
+        h = lem.fc_in(x[i : i + 1, idx]) + lem.pos[:, idx]
+        torch.testing.assert_close(lem.encoder(h).mean(dim=1)[0], o[i], atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "switches",
+    [{}, {"use_mfm": False}, {"use_tam": False}, {"use_lem": False}, {"use_rms": False},
+     {"use_mobile": False}, {"use_visual": False}],
+)  # fmt: skip
+def test_every_ablation_builds_trains_and_ignores_hidden_values(switches: dict) -> None:
+    torch.manual_seed(0)
+    model = LTrajDiff(LTrajDiffConfig(**SMALL, **switches))
+    x, ph = torch.randn(4, 20, 5), torch.randn(4, 20, 3)
+    m = model.training_mask(4, torch.Generator().manual_seed(1))
+    loss = model.loss(x, m, ph, generator=torch.Generator().manual_seed(2))
+    loss.backward()
+    assert torch.isfinite(loss)
+    assert all(p.grad is not None for p in model.parameters() if p.requires_grad)
+    model.eval()
+    mem = model.encode(x, m, ph)
+    x_changed = torch.where(m[..., None], x, x + 50.0)
+    torch.testing.assert_close(model.encode(x_changed, m, ph), mem)  # hidden frames never leak
+    if switches.get("use_mobile", True):
+        assert not torch.allclose(model.encode(x, m, ph + 1.0), mem)  # the phone is read
+
+
+def test_switches_change_the_network() -> None:
+    n = {k: sum(p.numel() for p in LTrajDiff(LTrajDiffConfig(**SMALL, **{k: False})).parameters())
+         for k in ("use_tam", "use_lem", "use_mfm")}  # fmt: skip
+    full = sum(p.numel() for p in LTrajDiff(LTrajDiffConfig(**SMALL)).parameters())
+    assert all(v < full for v in n.values())
+    mid = LTrajDiff(mid_config(**SMALL))
+    assert mid.lem is None and mid.mfm is None and mid.tam.encoder is None
+    with pytest.raises(ValueError, match="divisible"):
+        LTrajDiffConfig(d_model=30, n_heads=4)
+    with pytest.raises(ValueError, match="at least one"):
+        LTrajDiffConfig(use_mobile=False, use_visual=False)
+
+
+# ----------------------------------------------------------------------------- scheduler
+def test_beta_schedules() -> None:
+    for name in ("cosine", "linear"):
+        b = beta_schedule(1000, name)
+        a_bar = torch.cumprod(1 - b, 0)
+        assert b.shape == (1000,) and (b > 0).all() and (b <= 0.999).all()
+        assert (a_bar[1:] < a_bar[:-1]).all() and a_bar[-1] < 1e-3 and a_bar[0] > 0.99
+    with pytest.raises(ValueError, match="unknown beta schedule"):
+        beta_schedule(10, "quadratic")
+
+
+def _oracle(x0: torch.Tensor, sched: DDPMScheduler):
+    """The exact noise predictor for a known clean sample x0 (a dummy model)."""
+
+    def eps(y: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        a = sched.alphas_cumprod[k].float().view(-1, 1, 1)
+        return (y - a.sqrt() * x0) / (1 - a).sqrt()
+
+    return eps
+
+
+@pytest.mark.parametrize("steps", [1, 5, 10, 50])
+def test_ddim_with_an_oracle_returns_the_clean_sample(steps: int) -> None:
+    gen = torch.Generator().manual_seed(0)
+    x0 = torch.randn(3, 20, 5, generator=gen)
+    s = DDIMScheduler(200)
+    s.set_timesteps(steps)
+    assert s.timesteps[0] == 199 and len(s.timesteps) == steps
+    assert s.timesteps[-1] == (0 if steps > 1 else 199)
+    y = sample_loop(_oracle(x0, s), s, x0.shape, generator=gen)
+    torch.testing.assert_close(y, x0, atol=2e-3, rtol=1e-3)  # float32 at a_bar ~ 1e-5
+
+
+def test_ddpm_with_an_oracle_and_fixed_expected_sum() -> None:
+    gen = torch.Generator().manual_seed(0)
+    x0 = torch.randn(2, 20, 5, generator=gen)
+    s = DDPMScheduler(100)
+    y = sample_loop(_oracle(x0, s), s, x0.shape, generator=gen)
+    torch.testing.assert_close(y, x0, atol=1e-4, rtol=1e-4)
+    # one step from a fixed sample with a zero "model" (diffusers-style fixed value)
+    sample = torch.ones(1, 4, 5)
+    out = s.step(torch.zeros_like(sample), 50, sample, generator=torch.Generator().manual_seed(0))
+    a = s.alphas_cumprod[50]
+    torch.testing.assert_close(out.pred_original_sample, torch.full_like(sample, float(1 / a.sqrt())))
+    with pytest.raises(ValueError, match="use DDIMScheduler"):
+        s.set_timesteps(10)
+
+
+def test_inpainting_write_back_keeps_seen_frames() -> None:
+    gen = torch.Generator().manual_seed(0)
+    known = torch.randn(2, 20, 5, generator=gen)
+    mask = torch.zeros(2, 20, dtype=torch.bool)
+    mask[:, ::4] = True
+    s = DDIMScheduler(100)
+    s.set_timesteps(10)
+    zero = lambda y, k: torch.zeros_like(y)  # noqa: E731
+    y = sample_loop(zero, s, known.shape, known=known, mask=mask, generator=gen)
+    torch.testing.assert_close(y[mask], known[mask])
+    assert not torch.allclose(y[~mask], known[~mask])
+    torch.testing.assert_close(apply_conditioning(torch.zeros_like(known), known, mask)[mask], known[mask])
+
+
+def test_ddim_eta_is_stochastic_and_seeded() -> None:
+    s = DDIMScheduler(100, eta=1.0)
+    s.set_timesteps(10)
+    zero = lambda y, k: torch.zeros_like(y)  # noqa: E731
+    a = sample_loop(zero, s, (1, 5, 5), generator=torch.Generator().manual_seed(3))
+    b = sample_loop(zero, s, (1, 5, 5), generator=torch.Generator().manual_seed(3))
+    torch.testing.assert_close(a, b)
+    with pytest.raises(ValueError, match="eta"):
+        DDIMScheduler(100, eta=2.0)
+    with pytest.raises(ValueError, match="DDIM steps"):
+        s.set_timesteps(101)

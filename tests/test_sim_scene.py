@@ -1,0 +1,242 @@
+"""Simulated scenes end to end: determinism, the written folder, motmetrics, CLI, corpus."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import motmetrics as mm
+import numpy as np
+import pytest
+
+from trackfuse import boxes as bx
+from trackfuse import datasets as ds
+from trackfuse.cli import main
+from trackfuse.sim import (
+    corpus_seeds,
+    scene_statistics,
+    simulate_corpus,
+    simulate_scene,
+    write_scene,
+)
+from trackfuse.sim.world import PRESETS
+
+TEXT_FILES = (
+    "seqinfo.ini",
+    "camera.json",
+    "gt/gt.txt",
+    "gt/depth.txt",
+    "det/det.txt",
+    "phones/imu.csv",
+    "phones/wifi.csv",
+    "phones/owners.csv",
+    "sim.json",
+)
+
+
+@pytest.fixture(scope="module")
+def campus_folder(tmp_path_factory):
+    out = tmp_path_factory.mktemp("campus") / "campus-7"
+    scene = simulate_scene("campus", 7, frames=300, render=False)
+    write_scene(scene, out, video=False)
+    return scene, out
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_same_seed_gives_identical_files(tmp_path, preset):
+    for sub in ("a", "b"):
+        write_scene(
+            simulate_scene(preset, 3, frames=60, render=False), tmp_path / sub / "seq", video=False
+        )
+    for name in TEXT_FILES:
+        assert (tmp_path / "a" / "seq" / name).read_bytes() == (
+            tmp_path / "b" / "seq" / name
+        ).read_bytes(), name
+    other = tmp_path / "c" / "seq"
+    write_scene(simulate_scene(preset, 4, frames=60, render=False), other, video=False)
+    assert (other / "gt/gt.txt").read_bytes() != (tmp_path / "a" / "seq" / "gt/gt.txt").read_bytes()
+
+
+def test_folder_reads_back_with_the_spec_meaning(campus_folder):
+    scene, out = campus_folder
+    seq = ds.Sequence.open(out)
+    assert (
+        seq.info.seq_length == 300 and seq.info.frame_rate == 10 and seq.image_size == (1280, 720)
+    )
+    assert seq.info.video is None and not seq.has_frames  # --no-video
+    cam = json.loads((out / "camera.json").read_text())
+    assert set(cam) == {"fx", "fy", "cx", "cy", "height_m", "pitch_deg"}
+    assert 3.2 <= cam["height_m"] <= 4.0 and 14 <= cam["pitch_deg"] <= 20
+    gt = seq.gt
+    # One gt row per person and frame in view; ids are person index + 1; all pedestrians.
+    assert len(gt) == int(scene.gt.in_view.sum())
+    assert set(np.unique(gt.ids)) <= set(range(1, scene.world.people.n + 1))
+    assert (gt.classes == 1).all() and gt.consider.all()
+    assert ((gt.visibility >= 0) & (gt.visibility <= 1)).all()
+    # Depth for every gt row, hidden ones included.
+    assert len(seq.gt_depth) == len(gt)
+    np.testing.assert_allclose(
+        seq.gt_depth.lookup(gt.frames, gt.ids), scene.gt.depth[gt.frames - 1, gt.ids - 1], atol=1e-3
+    )
+    assert (gt.visibility == 0).any()  # somebody is fully hidden at some point
+    # det.txt carries a depth column; detections stay inside the image.
+    det = seq.det
+    assert np.isfinite(det.depth).all()
+    assert (det.tlwh[:, 0] >= 0).all() and (det.tlwh[:, 0] + det.tlwh[:, 2] <= 1280 + 1e-6).all()
+    # Phones: owners name gt ids; every phone reports all through the scene.
+    assert 3 <= len(seq.owners) <= 5
+    stream = seq.phones()
+    assert sorted(stream.phone_ids.tolist()) == sorted(seq.owners)
+    meta = json.loads((out / "sim.json").read_text())
+    for pid, gt_id in seq.owners.items():
+        assert meta["phones"][pid]["gt_id"] == gt_id
+        t = seq.imu.phone(pid).t
+        assert t.min() < 0.2 and t.max() > 29.5 and np.diff(np.sort(t)).max() < 0.05
+        w = seq.wifi.phone(pid).t
+        assert len(w) > 45  # 90 readings at 3 Hz, less dropouts and outages
+    # The phones are resampled onto frames with the recorded clock corrections.
+    offsets = {pid: meta["phones"][pid]["clock_offset_s"] for pid in seq.owners}
+    series = stream.on_frames(seq.frame_times(), clock_offset=offsets)
+    assert np.isfinite(series.imu).all(axis=-1).mean() > 0.99
+
+
+def test_phones_report_while_their_person_is_hidden(campus_folder):
+    scene, _ = campus_folder
+    hidden_frames = 0
+    for pid, gt_id in scene.owners.items():
+        hidden = ~scene.gt.in_view[:, gt_id - 1] | (scene.gt.visibility[:, gt_id - 1] == 0)
+        sig = scene.phones[pid]
+        t_frames = np.flatnonzero(hidden) / 10.0
+        t_imu = sig.imu_t + sig.clock_offset_s
+        nearest = np.abs(t_imu[np.searchsorted(t_imu, t_frames).clip(0, len(t_imu) - 1)] - t_frames)
+        assert (nearest < 0.05).all()
+        hidden_frames += len(t_frames)
+    assert hidden_frames > 0
+
+
+def test_motmetrics_reads_gt_against_det(campus_folder):
+    scene, out = campus_folder
+    gt = ds.read_gt(out / "gt" / "gt.txt")
+    det = ds.read_det(out / "det" / "det.txt")
+    acc = mm.MOTAccumulator(auto_id=False)
+    for k in range(1, 301):
+        g = gt.frame(k)
+        d = det.frame(k)
+        iou = bx.iou_matrix(bx.tlwh_to_xyxy(g.tlwh), d.boxes)
+        dist = np.where(iou >= 0.5, 1.0 - iou, np.nan)  # NaN: may not pair
+        acc.update(g.ids.tolist(), [k * 1000 + i for i in range(len(d))], dist, frameid=k)
+    summary = mm.metrics.create().compute(
+        acc, metrics=["num_frames", "recall", "precision"], name="sim"
+    )
+    stats = scene_statistics(scene)
+    assert int(summary["num_frames"].iloc[0]) == 300
+    # Box jitter moves a few true detections below IoU 0.5, so recall is a little lower.
+    assert summary["recall"].iloc[0] == pytest.approx(stats["det_recall"], abs=0.08)
+    assert summary["precision"].iloc[0] > 0.8
+
+
+def test_statistics_are_sensible(campus_folder):
+    scene, _ = campus_folder
+    s = scene_statistics(scene)
+    assert 0.0 < s["vis_below_0_5"] < 0.8
+    assert s["occlusion_gap_mean_frames"] > 1
+    assert 0.3 < s["det_recall"] < 1.0 and s["det_precision"] > 0.8
+    assert 2.0 < s["wifi_rate_hz"] < 3.1 and abs(s["imu_rate_hz"] - 50) < 0.5
+    assert 0.6 < s["ftm_err_std_los_m"] < 1.4
+
+
+def test_presets_match_the_issue():
+    for seed in range(3):
+        campus = simulate_scene("campus", seed, frames=20, render=False)
+        assert 4 <= campus.world.people.n <= 8 and 3 <= len(campus.phones) <= 5
+        assert campus.world.camera.is_static and {"wall", "pillar"} <= set(
+            campus.world.occluders.kind
+        )
+        crowd = simulate_scene("crowd", seed, frames=20, render=False)
+        assert 15 <= crowd.world.people.n <= 30 and 2 <= len(crowd.phones) <= 4
+        street = simulate_scene("street", seed, frames=50, render=False)
+        assert not street.world.camera.is_static and "car" in street.world.occluders.kind
+        assert np.diff(street.world.camera.position[:, 0]).min() > 0  # driving forward
+    # Walking speeds in 0.8-1.6 m/s; people pause.
+    sc = simulate_scene("campus", 1, frames=600, render=False)
+    v = np.linalg.norm(np.diff(sc.world.people.positions, axis=0), axis=-1) / 0.02
+    moving = v[v > 0.5]
+    assert np.percentile(moving, 95) <= 1.65
+    assert (v < 0.05).mean() > 0.02
+
+
+def test_sixty_second_campus_scene_is_fast(tmp_path):
+    t0 = time.perf_counter()
+    scene = simulate_scene("campus", 0, frames=600, render=False)
+    write_scene(scene, tmp_path / "c", video=False)
+    elapsed = time.perf_counter() - t0
+    assert elapsed < 15.0, f"600-frame campus scene took {elapsed:.1f} s"
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="preset"):
+        simulate_scene("mall", 0)
+    with pytest.raises(ValueError, match="seed"):
+        simulate_scene("campus", -1)
+    with pytest.raises(ValueError, match="frames"):
+        simulate_scene("campus", 0, frames=0)
+    scene = simulate_scene("campus", 0, frames=5, render=False)
+    with pytest.raises(ValueError, match="render=False"):
+        write_scene(scene, "/nonexistent/never", video=True)
+
+
+def test_cli_simulate_and_corpus(tmp_path, capsys):
+    out = tmp_path / "crowd"
+    assert (
+        main(
+            [
+                "simulate",
+                str(out),
+                "--preset",
+                "crowd",
+                "--seed",
+                "2",
+                "--frames",
+                "30",
+                "--no-video",
+            ]
+        )
+        == 0
+    )
+    assert ds.Sequence.open(out).info.seq_length == 30
+    assert "vis_below_0_5" in capsys.readouterr().out
+    assert (
+        main(
+            [
+                "simulate-corpus",
+                str(tmp_path / "corpus"),
+                "--split",
+                "val",
+                "--n",
+                "2",
+                "--frames",
+                "10",
+            ]
+        )
+        == 0
+    )
+    index = json.loads((tmp_path / "corpus" / "val" / "corpus.json").read_text())
+    assert [e["seed"] for e in index["scenes"]] == corpus_seeds("val", 2)
+    assert [e["preset"] for e in index["scenes"]] == ["campus", "street"]
+    for e in index["scenes"]:
+        assert (tmp_path / "corpus" / "val" / e["folder"] / "gt" / "gt.txt").is_file()
+    with pytest.raises(SystemExit):
+        main(["simulate-corpus", str(tmp_path), "--split", "dev", "--n", "1"])
+
+
+def test_corpus_splits_have_disjoint_seeds(tmp_path):
+    seeds = {s: set(corpus_seeds(s, 5000)) for s in ("train", "val", "test")}
+    assert not (seeds["train"] & seeds["val"]) and not (seeds["val"] & seeds["test"])
+    assert not (seeds["train"] & seeds["test"])
+    with pytest.raises(ValueError, match="split"):
+        corpus_seeds("dev", 1)
+    folders = simulate_corpus(tmp_path, "test", 1, frames=5, presets=["crowd"], progress=False)
+    assert folders[0].name == "crowd-2000000"
+    before = (folders[0] / "gt" / "gt.txt").stat().st_mtime_ns
+    simulate_corpus(tmp_path, "test", 1, frames=5, presets=["crowd"], progress=False)  # resumes
+    assert (folders[0] / "gt" / "gt.txt").stat().st_mtime_ns == before

@@ -1,0 +1,99 @@
+"""`trackfuse simulate` and `trackfuse simulate-corpus`: write simulated sequence folders."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from trackfuse.sim.corpus import SPLIT_SEED_BASE, simulate_corpus
+from trackfuse.sim.scene import DEFAULT_FRAMES, scene_statistics, simulate_scene, write_scene
+from trackfuse.sim.world import PRESETS
+
+
+def _positive(text: str) -> int:
+    v = int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return v
+
+
+def _non_negative(text: str) -> int:
+    v = int(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text}")
+    return v
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "simulate",
+        help="simulate one camera-plus-phones scene into a sequence folder",
+        description=(
+            "Simulate pedestrians, occluders, a camera and the people's phones; write a sequence "
+            "folder (seqinfo.ini, video.mp4, camera.json, gt/, det/, phones/, sim.json)."
+        ),
+    )
+    p.add_argument("out", help="the sequence folder to write")
+    p.add_argument("--preset", choices=PRESETS, default="campus")
+    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument(
+        "--frames",
+        type=_positive,
+        default=DEFAULT_FRAMES,
+        help="frames at 10 Hz (default %(default)s)",
+    )
+    p.add_argument("--no-video", dest="video", action="store_false", help="do not render video.mp4")
+    p.add_argument(
+        "--preview", metavar="MP4", help="also write a preview video with the ground truth drawn"
+    )
+    p.set_defaults(handler=run_simulate)
+
+    c = subparsers.add_parser(
+        "simulate-corpus",
+        help="simulate many scenes of one split (disjoint seeds per split)",
+        description=(
+            "Write N scenes under OUT/SPLIT/<preset>-<seed>/ with seeds from the split's own range "
+            f"({', '.join(f'{k}: {v}+' for k, v in SPLIT_SEED_BASE.items())}); presets cycle."
+        ),
+    )
+    c.add_argument("out")
+    c.add_argument("--split", choices=tuple(SPLIT_SEED_BASE), required=True)
+    c.add_argument("--n", type=_non_negative, required=True, help="number of scenes")
+    c.add_argument(
+        "--frames",
+        type=_positive,
+        default=None,
+        help=f"frames per scene (default {DEFAULT_FRAMES})",
+    )
+    c.add_argument(
+        "--preset",
+        choices=PRESETS,
+        action="append",
+        help="preset(s) to cycle (repeatable; default all)",
+    )
+    c.add_argument("--video", action="store_true", help="also render video.mp4 per scene (slow)")
+    c.set_defaults(handler=run_corpus)
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    scene = simulate_scene(args.preset, args.seed, args.frames, render=args.video)
+    folder = write_scene(scene, args.out, video=args.video, progress=args.video)
+    stats = scene_statistics(scene)
+    print(f"wrote {folder} ({args.frames} frames, {time.perf_counter() - t0:.1f} s)")
+    print(json.dumps(stats))
+    if args.preview:
+        from trackfuse.sim.preview import write_preview
+
+        write_preview(folder, args.preview)
+        print(f"wrote preview {args.preview}")
+    return 0
+
+
+def run_corpus(args: argparse.Namespace) -> int:
+    folders = simulate_corpus(
+        args.out, args.split, args.n, args.frames, args.video, presets=args.preset
+    )
+    print(f"wrote {len(folders)} scenes under {args.out}/{args.split}")
+    return 0

@@ -1,0 +1,248 @@
+"""`trackfuse track SEQ... --out DIR`: track sequences and write tracks.txt / tracks.csv.
+
+Output layout (shared/specs/sequence-format.md):
+- one SEQ: DIR/tracks.txt and DIR/tracks.csv (and DIR/annotated.mp4 with --video);
+- several SEQs: DIR/<name>/tracks.txt, DIR/<name>/tracks.csv (DIR/<name>/annotated.mp4),
+  <name> being the sequence's seqinfo.ini name;
+  `trackfuse evaluate SEQ... --tracks DIR` reads both layouts.
+
+Detectors (--detector): file (the sequence's det/det.txt), file:PATH, mog2, hog, onnx:PATH.
+Detection scores are taken on a 0-1 scale. --score-norm auto keeps scores that already lie in
+[0, 1] and maps any other scale (MOT15's public detections run -1..140) to its rank within
+the sequence's detection file (the empirical CDF, so 0.6 means "better than 60 % of this
+file's boxes"); rank and none force one or the other. Image detectors give 0-1 scores.
+
+Gap filling (--infill): none (hidden frames between observations keep their Kalman boxes),
+linear (ByteTrack's interpolation) or kalman (RTS smoothing), for gaps of at most
+--max-gap-s seconds. Filled frames are marked source=predicted in tracks.csv.
+
+Each sequence prints one line: frames, tracks, and the tracker's median time per frame
+(tracker.update only, not detection or I/O). --workers N tracks N sequences in parallel
+processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["TrackRun", "register", "track_sequence"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "track",
+        help="track sequences (detections -> tracks.txt / tracks.csv, optional video)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("sequences", nargs="+", metavar="SEQ", help="sequence folders (seqinfo.ini)")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder: DIR/tracks.txt for one SEQ, DIR/<name>/tracks.txt for several",
+    )
+    p.add_argument(
+        "--detector",
+        default="file",
+        help="file | file:PATH | mog2 | hog | onnx:PATH (default: file, the det/det.txt)",
+    )
+    p.add_argument(
+        "--depth",
+        default="none",
+        help="per-detection depth: none | auto | ground | height | map:DIR (default none)",
+    )
+    p.add_argument(
+        "--infill",
+        default="linear",
+        choices=("none", "linear", "kalman"),
+        help="gap filler for hidden spans (default linear)",
+    )
+    p.add_argument(
+        "--max-gap-s",
+        type=float,
+        default=None,
+        help="longest gap (seconds between observations) the filler fills (default: the "
+        "tracker's track buffer)",
+    )
+    p.add_argument(
+        "--score-norm",
+        default="auto",
+        choices=("auto", "none", "rank"),
+        help="detection score scale (see above; default auto)",
+    )
+    p.add_argument(
+        "--track-buffer-s",
+        type=float,
+        default=None,
+        help="seconds a lost track is kept (default: TrackerConfig's)",
+    )
+    p.add_argument("--video", action="store_true", help="also write an annotated video")
+    p.add_argument("--workers", type=int, default=1, help="sequences tracked in parallel")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(handler=run_track)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackRun:
+    """What one sequence's run produced."""
+
+    name: str
+    out_dir: Path
+    frames: int
+    tracks: int
+    tracker_ms_median: float
+    video: Path | None
+
+
+def rank_scores(all_scores: np.ndarray):  # noqa: ANN201 - a small closure
+    """A map from scores to their mid-rank in `all_scores` (N,), in (0, 1)."""
+    ref = np.sort(np.asarray(all_scores, dtype=np.float64))
+    n = max(len(ref), 1)
+
+    def norm(s: np.ndarray) -> np.ndarray:
+        lo = np.searchsorted(ref, s, side="left")
+        hi = np.searchsorted(ref, s, side="right")
+        return (lo + hi) / (2.0 * n)
+
+    return norm
+
+
+def track_sequence(
+    seq_path: str | Path,
+    out_dir: str | Path,
+    *,
+    detector: str = "file",
+    depth: str = "none",
+    infill: str = "linear",
+    max_gap_s: float | None = None,
+    score_norm: str = "auto",
+    track_buffer_s: float | None = None,
+    video: bool = False,
+    progress: bool = True,
+) -> TrackRun:
+    """Track one sequence folder and write out_dir/tracks.txt, tracks.csv (+ annotated.mp4)."""
+    from tqdm import tqdm
+
+    from trackfuse.datasets import Sequence, write_tracks
+    from trackfuse.detectors.factory import make_detector
+    from trackfuse.detectors.files import FileDetector
+    from trackfuse.infillers import make_infiller
+    from trackfuse.tracker import Tracker, TrackerConfig
+    from trackfuse.types import Detections
+
+    seq = Sequence.open(seq_path)
+    info = seq.info
+    det = make_detector(detector, seq, depth=None if depth == "none" else depth)
+    base = det
+    while not isinstance(base, FileDetector) and hasattr(base, "detector"):
+        base = base.detector  # WithDepth wraps the detector
+    is_file = isinstance(base, FileDetector)
+    norm = None
+    if score_norm not in ("auto", "none", "rank"):
+        raise ValueError(f"score_norm must be auto, none or rank, got {score_norm!r}")
+    if is_file and score_norm != "none":
+        scores = base.table.scores
+        off_scale = len(scores) and (scores.min() < 0.0 or scores.max() > 1.0)
+        if score_norm == "rank" or off_scale:
+            norm = rank_scores(scores)
+    elif score_norm == "rank":
+        raise ValueError("--score-norm rank needs a detection file (the whole file's scores)")
+    cfg = TrackerConfig()
+    if track_buffer_s is not None:
+        cfg = dataclasses.replace(cfg, track_buffer_s=track_buffer_s)
+    tracker = Tracker(cfg, image_size=info.image_size, frame_rate=info.frame_rate)
+    needs_image = not is_file
+    if needs_image and not seq.has_frames:
+        raise ValueError(f"{seq.path}: detector {detector!r} needs frames (img1/ or a video)")
+    times = seq.frame_times()
+    n = seq.num_frames
+    ms = np.zeros(n)
+    for k in tqdm(range(1, n + 1), desc=info.name, disable=not progress, leave=False):
+        frame = seq.read_frame(k) if needs_image else None
+        d = det.detect(frame, k)
+        if norm is not None and len(d):
+            d = Detections(d.boxes, norm(d.scores), d.classes, d.depth)
+        t0 = time.perf_counter()
+        tracker.update(d, None, float(times[k - 1]))
+        ms[k - 1] = (time.perf_counter() - t0) * 1e3
+    gap = cfg.track_buffer_s if max_gap_s is None else max_gap_s
+    tracks = tracker.finalize(make_infiller(infill, max_gap_s=gap))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_tracks(out, tracks, info.image_size)
+    video_path = None
+    if video:
+        from trackfuse.draw import render_video
+
+        video_path = render_video(
+            out / "annotated.mp4",
+            tracks,
+            n,
+            info.frame_rate,
+            info.image_size,
+            seq.read_frame if seq.has_frames else None,
+        )
+    seq.close()
+    return TrackRun(info.name, out, n, len(tracks), float(np.median(ms)) if n else 0.0, video_path)
+
+
+def _run_one(job: tuple[str, str, dict]) -> TrackRun:
+    seq, out, kw = job
+    return track_sequence(seq, out, **kw)
+
+
+def run_track(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from trackfuse.datasets import read_seqinfo
+
+    if args.workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {args.workers}")
+    if args.max_gap_s is not None and not args.max_gap_s >= 0:
+        raise ValueError(f"--max-gap-s must be >= 0, got {args.max_gap_s}")
+    seqs = [Path(s) for s in args.sequences]
+    for s in seqs:
+        if not (s / "seqinfo.ini").is_file():
+            raise FileNotFoundError(f"{s}: not a sequence folder (no seqinfo.ini)")
+    out = Path(args.out)
+    if len(seqs) == 1:
+        outs = [out]
+    else:
+        names = [read_seqinfo(s / "seqinfo.ini").name for s in seqs]
+        if len(set(names)) != len(names):
+            raise ValueError(f"two sequences share a seqinfo name: {names}")
+        outs = [out / name for name in names]
+    kw = {
+        "detector": args.detector,
+        "depth": args.depth,
+        "infill": args.infill,
+        "max_gap_s": args.max_gap_s,
+        "score_norm": args.score_norm,
+        "track_buffer_s": args.track_buffer_s,
+        "video": args.video,
+        "progress": not args.no_progress and args.workers == 1,
+    }
+    jobs = [(str(s), str(o), kw) for s, o in zip(seqs, outs)]
+    show = not args.no_progress and len(jobs) > 1
+    if args.workers == 1:
+        runs = [_run_one(j) for j in tqdm(jobs, desc="sequences", disable=not show)]
+    else:
+        with ProcessPoolExecutor(max_workers=min(args.workers, len(jobs))) as pool:
+            runs = list(tqdm(pool.map(_run_one, jobs), total=len(jobs), desc="sequences",
+                             disable=not show))  # fmt: skip
+    for r in runs:
+        extra = f", video {r.video}" if r.video else ""
+        print(
+            f"{r.name}: {r.frames} frames, {r.tracks} tracks, tracker {r.tracker_ms_median:.3f} "
+            f"ms/frame (median) -> {r.out_dir}{extra}",
+            file=sys.stdout,
+        )
+    return 0

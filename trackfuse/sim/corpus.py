@@ -1,0 +1,79 @@
+"""Many simulated scenes for training and testing (the predictor and the phone matcher).
+
+Each split owns a disjoint seed range, so no train scene shares a seed with a val or test
+scene: scene i of split s has seed SPLIT_SEED_BASE[s] + i (i < SPLIT_SIZE_MAX). Presets cycle
+in the order given (default campus, street, crowd). Layout:
+
+    OUT/<split>/<preset>-<seed:07d>/   one sequence folder per scene (trackfuse.sim.scene)
+    OUT/<split>/corpus.json            the index: split, seeds, presets, folder names
+
+A scene folder that already holds a complete sequence (sim.json written last) is kept, so an
+interrupted corpus run continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+from tqdm import tqdm
+
+from trackfuse.io_atomic import atomic_write_text
+from trackfuse.sim.scene import simulate_scene, write_scene
+from trackfuse.sim.world import PRESETS
+
+SPLIT_SEED_BASE: dict[str, int] = {"train": 0, "val": 1_000_000, "test": 2_000_000}
+SPLIT_SIZE_MAX = 1_000_000
+
+
+def corpus_seeds(split: str, n: int) -> list[int]:
+    """The seeds of the first n scenes of a split."""
+    if split not in SPLIT_SEED_BASE:
+        raise ValueError(f"unknown split {split!r}; expected one of {list(SPLIT_SEED_BASE)}")
+    if not 0 <= n <= SPLIT_SIZE_MAX:
+        raise ValueError(f"n must be in 0..{SPLIT_SIZE_MAX}, got {n}")
+    base = SPLIT_SEED_BASE[split]
+    return list(range(base, base + n))
+
+
+def simulate_corpus(
+    out: str | Path,
+    split: str,
+    n: int,
+    frames: int | None = None,
+    video: bool = False,
+    *,
+    presets: Sequence[str] | None = None,
+    progress: bool = True,
+) -> list[Path]:
+    """Write n scenes of one split under out/<split>/; returns their folders.
+
+    Args:
+        frames: frames per scene (default the simulator's 600).
+        video: render video.mp4 for each scene (slow: about 10-60 s a scene).
+        presets: presets to cycle through (default all).
+        progress: a tqdm bar over scenes.
+    """
+    chosen = tuple(PRESETS if presets is None else presets)
+    if not chosen:
+        raise ValueError("presets must name at least one preset")
+    for p in chosen:
+        if p not in PRESETS:
+            raise ValueError(f"unknown preset {p!r}; expected one of {list(PRESETS)}")
+    seeds = corpus_seeds(split, n)
+    root = Path(out) / split
+    root.mkdir(parents=True, exist_ok=True)
+    folders: list[Path] = []
+    entries = []
+    for i, seed in enumerate(tqdm(seeds, desc=f"simulate {split}", disable=not progress)):
+        preset = chosen[i % len(chosen)]
+        folder = root / f"{preset}-{seed:07d}"
+        if not (folder / "sim.json").is_file():
+            scene = simulate_scene(preset, seed, frames, render=video)
+            write_scene(scene, folder, video=video)
+        folders.append(folder)
+        entries.append({"folder": folder.name, "preset": preset, "seed": seed})
+    index = {"split": split, "frames": frames, "video": video, "scenes": entries}
+    atomic_write_text(root / "corpus.json", json.dumps(index, indent=1) + "\n")
+    return folders

@@ -1,0 +1,1013 @@
+"""Tracking by detection: ByteTrack's association over a batched Kalman filter, with a
+visibility mask per track and frame, and hooks for an external identity matcher (phones).
+
+Per frame (`Tracker.update`), all numpy over the active tracks at once:
+
+1. Predict every active track by dt = t - t_prev (trackfuse.kalman). Lost tracks keep their
+   centre velocity but not their size velocity (ByteTrack), so hidden boxes do not balloon.
+2. Stage 1: high-score detections (score >= high_thresh) against confirmed tracks, tracked
+   and lost, on cost 1 - IoU * score (score fusion), gated at `match_thresh`.
+3. Stage 2: low-score detections (low_thresh <= score < high_thresh) against the tracks
+   that were tracked last frame and are still unmatched, on 1 - IoU, gated at
+   `low_match_thresh`: the "low-score rescue" that keeps partly occluded people.
+4. Tracked tracks still unmatched become lost.
+5. Stage 3: tentative tracks against the remaining high-score detections; a tentative track
+   that misses is removed.
+6. Unmatched high-score detections with score >= new_track_thresh start tentative tracks.
+7. Lost tracks unseen for more than `track_buffer_s` seconds are removed (seconds, not
+   frames, so a 7 fps and a 30 fps camera keep a hidden person equally long).
+8. The identity hook, if any, sees the frame (`on_frame`) and may re-identify young tracks
+   with lost or removed ones (`reidentify`): the young track takes the old id.
+
+Visibility (`trackfuse.types.State`): a matched track is observed; an unmatched one is
+out_of_view when less than `out_of_view_fraction` of its predicted box lies inside the image,
+occluded otherwise. Source (`trackfuse.types.Source`): detected when matched, kalman when
+predicted, predicted when a gap filler wrote it (in `finalize`).
+
+Ids are owned by the tracker instance and start at 1.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from enum import IntEnum
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from trackfuse import boxes as bx
+from trackfuse import kalman as kf
+from trackfuse.association.assignment import linear_assignment
+from trackfuse.infill import InfillBatch, Infiller
+from trackfuse.types import Detections, PhoneFrame, Source, State, Track
+
+__all__ = [
+    "FrameTracks",
+    "IdentityHook",
+    "ReidCandidates",
+    "TrackSnapshot",
+    "TrackStatus",
+    "Tracker",
+    "TrackerConfig",
+]
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+
+class TrackStatus(IntEnum):
+    """A track's lifecycle stage inside the tracker."""
+
+    TENTATIVE = 0  # born, not yet confirmed (never output by finalize unless confirmed later)
+    TRACKED = 1  # confirmed and matched at the last frame
+    LOST = 2  # confirmed, unmatched; kept for track_buffer_s seconds
+    REMOVED = 3  # dropped from the active set (kept only as a re-identification candidate)
+
+
+# Plain ints for the hot path (IntEnum attribute access costs microseconds per use).
+_TENTATIVE, _TRACKED, _LOST = (
+    int(TrackStatus.TENTATIVE),
+    int(TrackStatus.TRACKED),
+    int(TrackStatus.LOST),
+)
+_OBSERVED, _OCCLUDED, _OUT = int(State.OBSERVED), int(State.OCCLUDED), int(State.OUT_OF_VIEW)
+_DETECTED, _KALMAN = int(Source.DETECTED), int(Source.KALMAN)
+assert (_OBSERVED, _OCCLUDED, _DETECTED, _KALMAN) == (0, 1, 0, 1)  # _frame_output relies on it
+
+
+def _iou(t_xyxy: F64, t_area: F64, d_xyxy: F64, d_area: F64) -> F64:
+    """(n, D) IoU of track boxes (n, 4) with detections (D, 4), xyxy, areas given.
+
+    The hot-path twin of `trackfuse.boxes.iou_matrix` (tested equal): no input checks or
+    conversions. Track sizes are at least 1 px and detections have positive area, so the
+    union is never zero and the result has no NaN (which `_assign` relies on).
+    """
+    wh = np.minimum(t_xyxy[:, None, 2:], d_xyxy[None, :, 2:])
+    wh -= np.maximum(t_xyxy[:, None, :2], d_xyxy[None, :, :2])
+    np.maximum(wh, 0.0, out=wh)
+    inter = wh[..., 0] * wh[..., 1]
+    union = t_area[:, None] + d_area
+    union -= inter
+    inter /= union
+    return inter
+
+
+def _assign(cost: F64, thresh: float) -> tuple[I64, I64]:
+    """Matched (rows, cols) of `linear_assignment(cost, thresh)`, with exact fast paths.
+
+    The shared solver returns a pairing with the most allowed pairs (cost <= thresh), then
+    the least total cost. If every row's cheapest allowed column is a different column, that
+    pairing matches every row that can be matched, at the sum of the row minima, a lower
+    bound for any pairing: it is optimal, and the solver is skipped. The same holds with
+    rows and columns swapped. In most frames each track overlaps only its own detection, so
+    the solver (and its per-call overhead) runs only for real conflicts in crowds.
+
+    `cost` must have no NaN (inf marks forbidden pairs): a row's plain argmin is then its
+    cheapest allowed column whenever it has one.
+    """
+    allowed = cost <= thresh
+    rows = allowed.any(axis=1).nonzero()[0]
+    if len(rows) == 0:
+        return rows, rows
+    cols = cost.argmin(axis=1)[rows]
+    mark = np.zeros(cost.shape[1], bool)
+    mark[cols] = True
+    if np.count_nonzero(mark) == len(cols):
+        return rows, cols
+    cols = allowed.any(axis=0).nonzero()[0]
+    rows = cost.argmin(axis=0)[cols]
+    mark = np.zeros(cost.shape[0], bool)
+    mark[rows] = True
+    if np.count_nonzero(mark) == len(rows):
+        return rows, cols
+    m, _, _ = linear_assignment(cost, thresh)
+    return m[:, 0], m[:, 1]
+
+
+def _field(default: float, lo: float, hi: float, doc: str) -> float:
+    return field(default=default, metadata={"min": lo, "max": hi, "doc": doc})
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrackerConfig:
+    """Tracker settings, with bounds (checked on construction).
+
+    Scores are the detector's confidences on a 0-1 scale (trackfuse's detectors give those;
+    the detection-file reader maps other scales). Thresholds trade off as follows:
+
+    Attributes:
+        high_thresh: detections at or above it take part in stage 1 and may start tracks.
+            Raising it relies more on the low-score rescue (fewer false matches, more misses).
+        low_thresh: detections below it are discarded. Lowering it rescues more occluded
+            people and more clutter.
+        new_track_thresh: a leftover high detection needs this score to start a track.
+            Raising it gives fewer false tracks and later births.
+        match_thresh: stage-1 gate on 1 - IoU * score. Raising it accepts weaker overlaps
+            (fewer lost tracks, more identity swaps in crowds).
+        low_match_thresh: stage-2 gate on 1 - IoU for low-score detections.
+        unconfirmed_match_thresh: stage-3 gate for tentative tracks.
+        fuse_score: multiply IoU by the detection score in stages 1 and 3.
+        min_hits: observations (birth included) that confirm a track. Raising it suppresses
+            one-frame false positives but loses the first frames of real tracks online
+            (finalize returns them once confirmed).
+        confirm_on_first_frame: tracks born in the tracker's first frame are confirmed at
+            once (ByteTrack), since there is no earlier frame to have missed them in.
+        track_buffer_s: seconds a lost track is kept for re-matching. Raising it recovers
+            longer occlusions and risks matching a different person to a stale track.
+        min_box_area: detections smaller than this (px^2; zero-area boxes always) are dropped.
+        out_of_view_fraction: an unmatched track whose predicted box has less than this
+            fraction of its area inside the image is out_of_view, otherwise occluded.
+        lost_size_velocity: keep the size velocity while lost (False: zero it, ByteTrack).
+        depth_smoothing: weight of a new depth reading in the per-track exponential average
+            (1: no smoothing). Raising it follows depth changes faster and noise too.
+        observed_box: "filtered" outputs the Kalman-updated box at observed frames (ByteTrack),
+            "detection" the raw detection box.
+        keep_trailing_lost: finalize keeps the Kalman frames after a track's last
+            observation (default: dropped, as they are usually wrong once a track dies).
+        reid_window_s: how long after its birth a track may still be re-identified with an
+            older one by the identity hook.
+        reid_memory_s: how long removed tracks stay re-identification candidates.
+        noise: the Kalman filter's noise levels.
+    """
+
+    high_thresh: float = _field(0.6, 0.0, 1.0, "stage-1 score threshold")
+    low_thresh: float = _field(0.1, 0.0, 1.0, "lowest usable score")
+    new_track_thresh: float = _field(0.7, 0.0, 1.0, "birth score")
+    match_thresh: float = _field(0.8, 0.0, 1.0, "stage-1 cost gate")
+    low_match_thresh: float = _field(0.5, 0.0, 1.0, "stage-2 cost gate")
+    unconfirmed_match_thresh: float = _field(0.7, 0.0, 1.0, "stage-3 cost gate")
+    fuse_score: bool = True
+    min_hits: int = _field(2, 1, 100, "observations to confirm")
+    confirm_on_first_frame: bool = True
+    track_buffer_s: float = _field(1.0, 0.0, 3600.0, "lost-track lifetime, seconds")
+    min_box_area: float = _field(10.0, 0.0, 1e8, "smallest detection, px^2")
+    out_of_view_fraction: float = _field(0.5, 0.0, 1.0, "inside fraction below which out of view")
+    lost_size_velocity: bool = False
+    depth_smoothing: float = _field(0.3, 1e-3, 1.0, "EMA weight of new depth")
+    observed_box: str = "filtered"
+    keep_trailing_lost: bool = False
+    reid_window_s: float = _field(2.0, 0.0, 3600.0, "re-identification window after birth")
+    reid_memory_s: float = _field(600.0, 0.0, 1e9, "how long removed tracks stay candidates")
+    noise: kf.KalmanNoise = field(default_factory=kf.KalmanNoise)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if "min" in f.metadata:
+                if isinstance(value, bool) or not np.isfinite(value):
+                    raise ValueError(
+                        f"TrackerConfig.{f.name} must be a finite number, got {value!r}"
+                    )
+                if not f.metadata["min"] <= value <= f.metadata["max"]:
+                    raise ValueError(
+                        f"TrackerConfig.{f.name}={value} outside [{f.metadata['min']}, "
+                        f"{f.metadata['max']}] ({f.metadata['doc']})"
+                    )
+        if int(self.min_hits) != self.min_hits:
+            raise ValueError(f"TrackerConfig.min_hits must be an integer, got {self.min_hits}")
+        if self.low_thresh > self.high_thresh:
+            raise ValueError(
+                f"TrackerConfig.low_thresh={self.low_thresh} > high_thresh={self.high_thresh}"
+            )
+        if self.observed_box not in ("filtered", "detection"):
+            raise ValueError(
+                f"TrackerConfig.observed_box must be 'filtered' or 'detection', "
+                f"got {self.observed_box!r}"
+            )
+        if not isinstance(self.noise, kf.KalmanNoise):
+            raise ValueError("TrackerConfig.noise must be a trackfuse.kalman.KalmanNoise")
+
+
+@dataclass(frozen=True, eq=False)
+class FrameTracks:
+    """The tracker's output for one frame: every confirmed track that is not removed.
+
+    Attributes:
+        frame: frame number (1-based, counts update() calls). t: seconds.
+        ids: (K,) int64 track ids.
+        boxes: (K, 4) xyxy pixels (observed: filtered or detection box; hidden: prediction).
+        layouts: (K, 5) [cx, cy, w, h, depth] (depth: smoothed metres, NaN unknown).
+        states: (K,) int8 `State` codes. sources: (K,) int8 `Source` codes.
+        scores: (K,) the matched detection's score, else the last one.
+        phone_ids: (K,) object array of str, '' where no phone is matched.
+    """
+
+    frame: int
+    t: float
+    ids: I64
+    layouts: F64
+    states: NDArray[np.int8]
+    sources: NDArray[np.int8]
+    scores: F64
+    phone_ids: NDArray[np.object_]
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @property
+    def boxes(self) -> F64:
+        """(K, 4) xyxy pixels, from the layouts (computed on access)."""
+        return bx.layout_to_xyxy(self.layouts)
+
+    def __getitem__(self, index: NDArray | slice) -> FrameTracks:
+        return FrameTracks(
+            self.frame,
+            self.t,
+            self.ids[index],
+            self.layouts[index],
+            self.states[index],
+            self.sources[index],
+            self.scores[index],
+            self.phone_ids[index],
+        )
+
+    @property
+    def observed(self) -> FrameTracks:
+        """Only the tracks matched to a detection in this frame."""
+        return self[self.states == State.OBSERVED]
+
+
+@dataclass(frozen=True, eq=False)
+class TrackSnapshot:
+    """Active tracks at one frame, for an identity matcher (the phone matcher, issue 4).
+
+    Attributes:
+        frame, t: frame number and seconds.
+        ids: (K,) track ids. status: (K,) `TrackStatus` codes (tentative/tracked/lost).
+        layouts: (K, 5) current [cx, cy, w, h, depth] (px, px, px, px, m).
+        velocities: (K, 4) Kalman [vcx, vcy, vw, vh] in px/s. Together with depth and the
+            camera intrinsics this gives the ground-plane motion.
+        foot_points: (K, 2) bottom-centre pixel [cx, cy + h/2] (where a person meets the ground).
+        depth_rate: (K,) smoothed d(depth)/dt, m/s (NaN while unknown).
+        states: (K,) `State` codes at this frame. first_t: (K,) seconds of each track's birth.
+        phone_ids: (K,) object, '' where none.
+    """
+
+    frame: int
+    t: float
+    ids: I64
+    status: NDArray[np.int8]
+    layouts: F64
+    velocities: F64
+    foot_points: F64
+    depth_rate: F64
+    states: NDArray[np.int8]
+    first_t: F64
+    phone_ids: NDArray[np.object_]
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+@dataclass(frozen=True, eq=False)
+class ReidCandidates:
+    """Older tracks a young track may be re-identified with (lost or removed, confirmed).
+
+    Attributes:
+        ids: (C,) track ids. lost: (C,) True while still in the track buffer, False if removed.
+        last_t: (C,) seconds of the last observation. last_frame: (C,) its frame number.
+        layouts: (C, 5) layout at the last observation. velocities: (C, 4) px/s then.
+        phone_ids: (C,) object, '' where none.
+    """
+
+    ids: I64
+    lost: NDArray[np.bool_]
+    last_t: F64
+    last_frame: I64
+    layouts: F64
+    velocities: F64
+    phone_ids: NDArray[np.object_]
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+@runtime_checkable
+class IdentityHook(Protocol):
+    """An external identity matcher (e.g. camera-to-phone matching) the tracker calls.
+
+    on_frame(snapshot, phones): called once per update, after association, with the
+        confirmed (tracked or lost) and tentative tracks; returns {track_id: phone_id} for
+        tracks whose phone changed ('' or None clears it), or None for no change.
+    reidentify(new_tracks, candidates): called when there are young tracked tracks (confirmed, born
+        less than `reid_window_s` ago, not yet re-identified) and candidates; returns
+        {new_track_id: old_track_id}. The young track then takes the old id; the frames
+        between the old track's last observation and the young one's birth become hidden
+        frames for the gap filler. Each old id may be used once; it must have been last seen
+        before the young track was born.
+    """
+
+    def on_frame(
+        self, snapshot: TrackSnapshot, phones: PhoneFrame | None
+    ) -> Mapping[int, str | None] | None: ...
+
+    def reidentify(
+        self, new_tracks: TrackSnapshot, candidates: ReidCandidates
+    ) -> Mapping[int, int]: ...
+
+
+_ARRAYS = (
+    "_ids",
+    "_mean",
+    "_cov",
+    "_status",
+    "_hits",
+    "_first_t",
+    "_first_frame",
+    "_last_t",
+    "_last_frame",
+    "_score",
+    "_depth",
+    "_depth_rate",
+    "_depth_t",
+    "_phone",
+    "_reid_done",
+    "_obs_box",
+    "_cur_det",
+    "_hidden",
+)
+
+
+class Tracker:
+    """ByteTrack-style multi-object tracker over a batched Kalman filter.
+
+    Args:
+        config: settings (defaults: `TrackerConfig()`).
+        image_size: (width, height) pixels, for the out-of-view test; None: never out of view.
+        frame_rate: frames per second, used for t when update() gets t=None
+            (t = (frame - 1) / frame_rate, the sequence-format convention).
+        identity_hook: optional `IdentityHook` (phone matcher).
+    """
+
+    def __init__(
+        self,
+        config: TrackerConfig | None = None,
+        image_size: tuple[float, float] | None = None,
+        frame_rate: float = 30.0,
+        identity_hook: IdentityHook | None = None,
+    ) -> None:
+        self.config = config if config is not None else TrackerConfig()
+        if not np.isfinite(frame_rate) or frame_rate <= 0:
+            raise ValueError(f"frame_rate must be positive, got {frame_rate}")
+        if image_size is not None:
+            w, h = (float(v) for v in image_size)
+            if not (np.isfinite(w) and np.isfinite(h) and w > 0 and h > 0):
+                raise ValueError(f"image_size must be positive (width, height), got {image_size}")
+            image_size = (w, h)
+        self.image_size = image_size
+        self._image_wh = None if image_size is None else np.array(image_size, dtype=np.float64)
+        self.frame_rate = float(frame_rate)
+        self.identity_hook = identity_hook
+        cfg = self.config
+        self._min_area = max(cfg.min_box_area, np.finfo(np.float64).tiny)  # always > 0
+        self._birth_thresh = max(cfg.new_track_thresh, cfg.high_thresh)
+        self.frame = 0  # frames seen so far (the last frame's number)
+        self.t: float | None = None
+        self._next_id = 1
+        self._init_active()
+        # History, one entry per frame (finalize concatenates).
+        self._frame_times: list[float] = []
+        self._hist: list[tuple[I64, F64, NDArray[np.int8], F64]] = []  # ids, layouts, state, score
+        self._phone_frames: list[PhoneFrame | None] = []
+        self._confirmed: set[int] = set()
+        self._alias: dict[int, int] = {}  # re-identified id -> the id it took
+        self._phone_of: dict[int, str] = {}  # the last phone each id had
+        # Removed confirmed tracks (re-identification candidates).
+        self._dormant = {
+            "ids": np.zeros(0, np.int64),
+            "last_t": np.zeros(0),
+            "last_frame": np.zeros(0, np.int64),
+            "layouts": np.zeros((0, 5)),
+            "velocities": np.zeros((0, 4)),
+        }
+
+    # -- active-track storage (struct of arrays) ------------------------------------------
+    def _init_active(self) -> None:
+        self._ids = np.zeros(0, np.int64)
+        self._mean = np.zeros((0, kf.DIM_X))
+        self._cov = np.zeros((0, 3, kf.DIM_Z))  # factored (trackfuse.kalman)
+        self._status = np.zeros(0, np.int8)
+        self._hits = np.zeros(0, np.int64)
+        self._first_t = np.zeros(0)
+        self._first_frame = np.zeros(0, np.int64)
+        self._last_t = np.zeros(0)
+        self._last_frame = np.zeros(0, np.int64)
+        self._score = np.zeros(0)
+        self._depth = np.zeros(0)
+        self._depth_rate = np.zeros(0)
+        self._depth_t = np.zeros(0)
+        self._phone = np.zeros(0, dtype=object)
+        self._reid_done = np.zeros(0, bool)
+        self._obs_box = np.zeros((0, 4))  # last observed [cx, cy, w, h] (for candidates)
+        self._cur_det = np.zeros(0, np.int64)  # this frame's matched detection, -1 if none
+        self._hidden = np.zeros(0, bool)  # unmatched this frame
+        self._n_tentative = 0
+
+    def _keep(self, keep: NDArray[np.bool_]) -> None:
+        for name in _ARRAYS:
+            setattr(self, name, getattr(self, name)[keep])
+
+    @property
+    def num_active(self) -> int:
+        """Tracks currently held (tentative, tracked and lost)."""
+        return len(self._ids)
+
+    # -- the per-frame step ---------------------------------------------------------------
+    def update(
+        self,
+        detections: Detections,
+        phones: PhoneFrame | None = None,
+        t: float | None = None,
+    ) -> FrameTracks:
+        """Advance one frame.
+
+        Args:
+            detections: this frame's detections (may be empty). Scores on a 0-1 scale.
+            phones: this frame's phone readings, passed to the identity hook and kept for
+                the gap filler; None when there are no phones.
+            t: frame time in seconds (irregular spacing allowed; must not go backwards);
+                None: (frame - 1) / frame_rate.
+
+        Returns:
+            `FrameTracks` of the confirmed tracks (observed and hidden) at this frame.
+        """
+        if not isinstance(detections, Detections):
+            raise TypeError(
+                f"detections must be trackfuse.types.Detections, got {type(detections)}"
+            )
+        cfg = self.config
+        frame = self.frame + 1
+        t = (frame - 1) / self.frame_rate if t is None else float(t)
+        if not math.isfinite(t):
+            raise ValueError(f"t must be finite seconds, got {t}")
+        if self.t is not None and t < self.t:
+            raise ValueError(f"t went backwards: {t} after {self.t}")
+        dt = 0.0 if self.t is None else t - self.t
+        self.frame, self.t = frame, t
+
+        # Usable detections: area of at least min_box_area (and > 0), score >= low_thresh.
+        det_xyxy = detections.boxes
+        det_score = detections.scores
+        det_depth = detections.depth
+        wh = det_xyxy[:, 2:] - det_xyxy[:, :2]
+        det_area = wh[:, 0] * wh[:, 1]
+        usable = (det_area >= self._min_area) & (det_score >= cfg.low_thresh)
+        if np.count_nonzero(usable) < len(usable):
+            keep_det = usable.nonzero()[0]
+            det_xyxy, det_score, det_depth, wh, det_area = (
+                det_xyxy[keep_det], det_score[keep_det], det_depth[keep_det], wh[keep_det],
+                det_area[keep_det],
+            )  # fmt: skip
+        n, n_det = len(self._ids), len(det_score)
+        det_cxcywh = np.empty((n_det, 4))
+        det_cxcywh[:, :2] = det_xyxy[:, :2] + 0.5 * wh
+        det_cxcywh[:, 2:] = wh
+        high = det_score >= cfg.high_thresh
+
+        # 1. Predict every active track (lost ones carry no size velocity, see below).
+        status = self._status
+        matched = np.empty(n, np.int64)  # index of the matched usable detection, -1: none
+        matched.fill(-1)
+        used = np.zeros(n_det, bool)
+        has_tent = self._n_tentative > 0
+        tentative = status == _TENTATIVE if has_tent else None
+        if n:
+            self._mean, self._cov = kf.predict_factored(self._mean, self._cov, dt, cfg.noise)
+            np.maximum(self._mean[:, 2:4], kf.MIN_SIZE_PX, out=self._mean[:, 2:4])
+        if n and n_det:
+            box = self._mean[:, :4]
+            t_xyxy = np.empty((n, 4))
+            t_xyxy[:, :2] = box[:, :2] - 0.5 * box[:, 2:]
+            t_xyxy[:, 2:] = t_xyxy[:, :2] + box[:, 2:]
+            iou = _iou(t_xyxy, box[:, 2] * box[:, 3], det_xyxy, det_area)  # (n, D)
+            fused = iou * det_score if cfg.fuse_score else iou
+            n_high = np.count_nonzero(high)
+            all_high = n_high == n_det
+            # 2. Stage 1: confirmed tracks (tracked + lost) vs high detections, cost
+            #    1 - IoU * score; pairs outside the stage may not match (inf).
+            cost = 1.0 - fused
+            if has_tent:
+                cost[tentative] = np.inf
+            if not all_high:
+                cost[:, ~high] = np.inf
+            r, c = _assign(cost, cfg.match_thresh)
+            matched[r] = c
+            used[c] = True
+            # 3. Stage 2: tracked tracks still unmatched vs low detections, cost 1 - IoU.
+            if not all_high and len(r) < n:
+                rows = (status == _TRACKED) & (matched < 0)
+                if np.count_nonzero(rows):
+                    cost = 1.0 - iou
+                    cost[~rows] = np.inf
+                    cost[:, high] = np.inf
+                    r, c = _assign(cost, cfg.low_match_thresh)
+                    matched[r] = c
+                    used[c] = True
+            # 5. Stage 3: tentative tracks vs the remaining high detections.
+            free_high = high & ~used
+            if has_tent and np.count_nonzero(free_high):
+                cost = 1.0 - fused
+                cost[~tentative] = np.inf
+                cost[:, ~free_high] = np.inf
+                r, c = _assign(cost, cfg.unconfirmed_match_thresh)
+                matched[r] = c
+                used[c] = True
+
+        # Kalman update of all matched tracks in one call.
+        hidden = matched < 0
+        n_hit = n - int(np.count_nonzero(hidden))
+        if n_hit:
+            sel = slice(None) if n_hit == n else (~hidden).nonzero()[0]
+            j = matched[sel]
+            z = det_cxcywh[j]
+            self._mean[sel], self._cov[sel] = kf.update_factored(
+                self._mean[sel], self._cov[sel], z, cfg.noise
+            )
+            self._hits[sel] += 1
+            self._last_t[sel] = t
+            self._last_frame[sel] = frame
+            self._score[sel] = det_score[j]
+            self._obs_box[sel] = z
+            depth = det_depth[j]
+            if not np.isnan(np.fmax.reduce(depth)):  # some detection has a depth
+                self._update_depth(np.arange(n)[sel], depth, t)
+
+        # Lifecycle. Matched -> tracked (a lost track is re-found); unmatched -> lost, and
+        # its size velocity is zeroed so a hidden box keeps its size (ByteTrack). Tentative
+        # tracks stay tentative until min_hits observations; unmatched ones are removed.
+        if n:
+            new_status = np.full(n, _TRACKED, np.int8)
+            if n_hit < n:
+                miss = hidden.nonzero()[0]
+                self._mean[miss, 6:] = 0.0
+                new_status[miss] = _LOST
+            drop = self._last_t < t - cfg.track_buffer_s  # 7. lost past the buffer
+            if has_tent:
+                wait = tentative & ~hidden & (self._hits < cfg.min_hits)
+                new_status[wait] = _TENTATIVE
+                promote = tentative & ~hidden & ~wait
+                if np.count_nonzero(promote):
+                    self._confirmed.update(self._ids[promote].tolist())
+                dead_tent = tentative & hidden
+                drop |= dead_tent
+                self._n_tentative = int(np.count_nonzero(wait))
+                expired = drop & ~dead_tent
+            else:
+                expired = drop
+            self._status = new_status
+            self._hidden = hidden
+            self._cur_det = matched
+            if np.count_nonzero(drop):
+                if np.count_nonzero(expired):
+                    self._make_dormant(expired)  # re-identification candidates
+                self._keep(~drop)
+
+        # 6. Births from unmatched high detections.
+        if n_hit < n_det:
+            born = np.flatnonzero(~used & (det_score >= self._birth_thresh))
+            if len(born):
+                self._birth(det_cxcywh[born], det_score[born], det_depth[born], t, frame, born)
+
+        # Per-frame visibility and sources.
+        out = self._frame_output(det_cxcywh)
+        self._phone_frames.append(phones)
+        self._frame_times.append(t)
+
+        # 8. The identity hook (may relabel young tracks and drop their old selves).
+        if self.identity_hook is not None:
+            self._call_hook(phones, out)
+            out = self._frame_output(det_cxcywh)
+        self._hist.append(out[0])
+        return out[1]
+
+    # -- helpers of update ------------------------------------------------------------------
+    def _birth(
+        self, cxcywh: F64, score: F64, depth: F64, t: float, frame: int, det_rows: I64
+    ) -> None:
+        k = len(cxcywh)
+        mean, cov = kf.initiate_factored(cxcywh, self.config.noise)
+        ids = np.arange(self._next_id, self._next_id + k, dtype=np.int64)
+        self._next_id += k
+        first = self.frame == 1 and self.config.confirm_on_first_frame
+        confirm = first or self.config.min_hits <= 1
+        st = np.full(k, _TRACKED if confirm else _TENTATIVE, np.int8)
+        if confirm:
+            self._confirmed.update(ids.tolist())
+        else:
+            self._n_tentative += k
+        new = {
+            "_ids": ids,
+            "_mean": mean,
+            "_cov": cov,
+            "_status": st,
+            "_hits": np.ones(k, np.int64),
+            "_first_t": np.full(k, t),
+            "_first_frame": np.full(k, frame, np.int64),
+            "_last_t": np.full(k, t),
+            "_last_frame": np.full(k, frame, np.int64),
+            "_score": score,
+            "_depth": depth.copy(),
+            "_depth_rate": np.full(k, np.nan),
+            "_depth_t": np.where(np.isfinite(depth), t, np.nan),
+            "_phone": np.full(k, "", dtype=object),
+            "_reid_done": np.zeros(k, bool),
+            "_obs_box": cxcywh,
+            "_cur_det": det_rows.astype(np.int64),
+            "_hidden": np.zeros(k, bool),
+        }
+        for name in _ARRAYS:
+            setattr(self, name, np.concatenate([getattr(self, name), new[name]]))
+
+    def _update_depth(self, rows: I64, depth: F64, t: float) -> None:
+        ok = np.isfinite(depth)
+        rows, depth = rows[ok], depth[ok]
+        a = self.config.depth_smoothing
+        old = self._depth[rows]
+        known = np.isfinite(old)
+        new = np.where(known, (1 - a) * old + a * depth, depth)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            dt = t - self._depth_t[rows]
+            rate = np.where(known & (dt > 0), (new - old) / dt, np.nan)
+        prev = self._depth_rate[rows]
+        self._depth_rate[rows] = np.where(
+            np.isfinite(prev) & np.isfinite(rate),
+            (1 - a) * prev + a * rate,
+            np.where(np.isfinite(rate), rate, prev),
+        )
+        self._depth[rows] = new
+        self._depth_t[rows] = t
+
+    def _make_dormant(self, rows: NDArray[np.bool_]) -> None:
+        ids = self._ids[rows]
+        conf = np.isin(ids, np.fromiter(self._confirmed, np.int64, len(self._confirmed)))
+        if not conf.any():
+            return
+        d = self._dormant
+        lay = np.concatenate([self._obs_box[rows][conf], self._depth[rows][conf, None]], axis=1)
+        d["ids"] = np.concatenate([d["ids"], ids[conf]])
+        d["last_t"] = np.concatenate([d["last_t"], self._last_t[rows][conf]])
+        d["last_frame"] = np.concatenate([d["last_frame"], self._last_frame[rows][conf]])
+        d["layouts"] = np.concatenate([d["layouts"], lay])
+        d["velocities"] = np.concatenate([d["velocities"], self._mean[rows][conf, 4:]])
+        # Forget candidates older than reid_memory_s.
+        fresh = self.t - d["last_t"] <= self.config.reid_memory_s
+        if not fresh.all():
+            for key in d:
+                d[key] = d[key][fresh]
+
+    def _frame_output(self, det_cxcywh: F64) -> tuple[tuple, FrameTracks]:
+        """(history record of all active tracks, FrameTracks of the confirmed ones)."""
+        hidden = self._hidden
+        cxcywh = self._mean[:, :4]
+        if self.config.observed_box == "detection":
+            cxcywh = cxcywh.copy()
+            obs = np.flatnonzero(~hidden)
+            cxcywh[obs] = det_cxcywh[self._cur_det[obs]]
+        layouts = np.empty((len(cxcywh), 5))
+        layouts[:, :4] = cxcywh
+        layouts[:, 4] = self._depth
+        state = hidden.astype(np.int8)  # observed 0, occluded 1 (asserted at import)
+        if self.image_size is not None and np.count_nonzero(hidden):
+            rows = hidden.nonzero()[0]
+            frac = self._inside_fraction(cxcywh[rows])
+            state[rows[frac < self.config.out_of_view_fraction]] = _OUT
+        source = hidden.view(np.int8)  # detected 0, kalman 1
+        record = (self._ids.copy(), layouts, state, self._score.copy())
+        if self._n_tentative == 0:
+            ft = FrameTracks(
+                self.frame, float(self.t), record[0], layouts, state, source, record[3],
+                self._phone.copy(),
+            )  # fmt: skip
+        else:
+            show = self._status != _TENTATIVE
+            ft = FrameTracks(
+                self.frame, float(self.t), record[0][show], layouts[show], state[show],
+                source[show], record[3][show], self._phone[show],
+            )  # fmt: skip
+        return record, ft
+
+    def _inside_fraction(self, cxcywh: F64) -> F64:
+        """(k,) fraction of each box (k, 4) [cx, cy, w, h] (w, h > 0) inside the image."""
+        half = 0.5 * cxcywh[:, 2:]
+        lo = np.maximum(cxcywh[:, :2] - half, 0.0)
+        hi = np.minimum(cxcywh[:, :2] + half, self._image_wh)
+        inside = np.maximum(hi - lo, 0.0)
+        return (inside[:, 0] * inside[:, 1]) / (4.0 * half[:, 0] * half[:, 1])
+
+    # -- identity hook ----------------------------------------------------------------------
+    def snapshot(self, states: NDArray[np.int8] | None = None) -> TrackSnapshot:
+        """The active tracks now (all statuses), for an identity matcher."""
+        lay = np.concatenate([self._mean[:, :4], self._depth[:, None]], axis=1)
+        foot = np.stack([lay[:, 0], lay[:, 1] + lay[:, 3] / 2], axis=1)
+        if states is None:
+            states = np.where(self._last_frame == self.frame, _OBSERVED, _OCCLUDED)
+        return TrackSnapshot(
+            self.frame,
+            float(self.t if self.t is not None else 0.0),
+            self._ids.copy(),
+            self._status.copy(),
+            lay,
+            self._mean[:, 4:].copy(),
+            foot,
+            self._depth_rate.copy(),
+            np.asarray(states, np.int8).copy(),
+            self._first_t.copy(),
+            self._phone.copy(),
+        )
+
+    def _call_hook(self, phones: PhoneFrame | None, out: tuple[tuple, FrameTracks]) -> None:
+        hook = self.identity_hook
+        assert hook is not None
+        snap = self.snapshot(out[0][2])
+        assign = hook.on_frame(snap, phones)
+        if assign:
+            for tid, pid in assign.items():
+                rows = np.flatnonzero(self._ids == int(tid))
+                if len(rows) == 0:
+                    raise ValueError(f"identity hook assigned a phone to unknown track {tid}")
+                self._phone[rows] = "" if pid is None else str(pid)
+                if pid:
+                    self._phone_of[int(tid)] = str(pid)
+        # Young confirmed tracks, not yet re-identified.
+        self._reid_done |= self.t - self._first_t > self.config.reid_window_s
+        young = (
+            (self._status == _TRACKED)
+            & ~self._reid_done
+            & (self.t - self._first_t <= self.config.reid_window_s)
+        )
+        if not young.any():
+            return
+        cands = self._candidates()
+        if len(cands) == 0:
+            return
+        new = self.snapshot(out[0][2])
+        sel = np.flatnonzero(young)
+        new_snap = TrackSnapshot(
+            new.frame, new.t, new.ids[sel], new.status[sel], new.layouts[sel],
+            new.velocities[sel], new.foot_points[sel], new.depth_rate[sel], new.states[sel],
+            new.first_t[sel], new.phone_ids[sel],
+        )  # fmt: skip
+        mapping = hook.reidentify(new_snap, cands)
+        if mapping:
+            self._apply_reid(dict(mapping), new_snap, cands)
+
+    def _candidates(self) -> ReidCandidates:
+        lost = self._status == TrackStatus.LOST
+        d = self._dormant
+        lay_lost = np.concatenate([self._obs_box[lost], self._depth[lost, None]], axis=1)
+        ids = np.concatenate([self._ids[lost], d["ids"]])
+        phone = np.array([self._phone_of.get(int(i), "") for i in ids], dtype=object)
+        return ReidCandidates(
+            ids,
+            np.concatenate([np.ones(lost.sum(), bool), np.zeros(len(d["ids"]), bool)]),
+            np.concatenate([self._last_t[lost], d["last_t"]]),
+            np.concatenate([self._last_frame[lost], d["last_frame"]]),
+            np.concatenate([lay_lost, d["layouts"]]),
+            np.concatenate([self._mean[lost, 4:], d["velocities"]]),
+            phone,
+        )
+
+    def _apply_reid(
+        self, mapping: dict[int, int], new: TrackSnapshot, cands: ReidCandidates
+    ) -> None:
+        used: set[int] = set()
+        for new_id, old_id in mapping.items():
+            new_id, old_id = int(new_id), int(old_id)
+            hits = np.flatnonzero(new.ids == new_id)
+            if len(hits) == 0:
+                raise ValueError(f"reidentify mapped {new_id}, which is not a young track")
+            ci = np.flatnonzero(cands.ids == old_id)
+            if len(ci) == 0:
+                raise ValueError(f"reidentify mapped {new_id} to {old_id}, not a candidate")
+            if old_id in used:
+                raise ValueError(f"reidentify used old id {old_id} twice")
+            if cands.last_t[ci[0]] >= new.first_t[hits[0]]:
+                raise ValueError(
+                    f"reidentify: track {old_id} was seen at t={cands.last_t[ci[0]]}, not "
+                    f"before track {new_id} was born (t={new.first_t[hits[0]]})"
+                )
+            used.add(old_id)
+            # The old track leaves the active set / the dormant pool; the young one takes its id.
+            drop = self._ids == old_id
+            if drop.any():
+                self._keep(~drop)
+            d = self._dormant
+            keep_d = d["ids"] != old_id
+            for key in d:
+                d[key] = d[key][keep_d]
+            row = self._ids == new_id
+            self._ids[row] = old_id
+            self._reid_done[row] = True
+            if not self._phone[row][0] and old_id in self._phone_of:
+                self._phone[row] = self._phone_of[old_id]
+            self._alias[new_id] = old_id
+            self._confirmed.add(old_id)
+
+    # -- offline ---------------------------------------------------------------------------
+    def _resolve(self, ids: I64) -> I64:
+        if not self._alias:
+            return ids
+        out = ids.copy()
+        for _ in range(len(self._alias) + 1):  # chains of re-identifications
+            mapped = np.array([self._alias.get(int(i), int(i)) for i in out], np.int64)
+            if np.array_equal(mapped, out):
+                break
+            out = mapped
+        return out
+
+    def finalize(self, infiller: Infiller | None = None) -> list[Track]:
+        """Whole histories of the confirmed tracks, hidden spans filled by `infiller`.
+
+        A track runs from its first to its last observation (plus the trailing Kalman frames
+        when `keep_trailing_lost`). Frames in between without a detection are hidden; with an
+        infiller, all of them, of all tracks, are filled in one batched `fill` call and marked
+        source predicted (state occluded or out_of_view from the filled box). Frames the
+        infiller leaves NaN keep their Kalman box, or are dropped where there is none (a
+        re-identified track's frames after the old track was removed). Without an infiller
+        hidden frames keep their Kalman boxes (source kalman).
+
+        Returns:
+            Tracks sorted by id; the tracker can keep running afterwards.
+        """
+        if not self._hist:
+            return []
+        sizes = [len(h[0]) for h in self._hist]
+        frames = np.repeat(np.arange(1, len(self._hist) + 1, dtype=np.int64), sizes)
+        ids = np.concatenate([h[0] for h in self._hist])
+        lay = np.concatenate([h[1] for h in self._hist])
+        state = np.concatenate([h[2] for h in self._hist])
+        source = np.where(state == State.OBSERVED, Source.DETECTED, Source.KALMAN).astype(np.int8)
+        score = np.concatenate([h[3] for h in self._hist])
+        ids = self._resolve(ids)
+        conf = np.fromiter(self._resolve_set(), np.int64)
+        keep = np.isin(ids, conf)
+        frames, ids, lay, state, source, score = (
+            a[keep] for a in (frames, ids, lay, state, source, score)
+        )
+        # One row per (id, frame): observed rows win over the Kalman rows of a re-identified
+        # track's old self at the same frame.
+        order = np.lexsort((state != State.OBSERVED, frames, ids))
+        frames, ids, lay, state, source, score = (
+            a[order] for a in (frames, ids, lay, state, source, score)
+        )
+        first = np.ones(len(ids), bool)
+        first[1:] = (ids[1:] != ids[:-1]) | (frames[1:] != frames[:-1])
+        frames, ids, lay, state, source, score = (
+            a[first] for a in (frames, ids, lay, state, source, score)
+        )
+        times = np.asarray(self._frame_times)
+        bounds = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1], True])
+        pieces = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            obs = np.flatnonzero(state[a:b] == State.OBSERVED)
+            if len(obs) == 0:
+                continue
+            lo = a + obs[0]
+            hi = b if self.config.keep_trailing_lost else a + obs[-1] + 1
+            pieces.append(self._dense(int(ids[a]), frames[lo:hi], lay[lo:hi], state[lo:hi],
+                                      source[lo:hi], score[lo:hi]))  # fmt: skip
+        if infiller is not None:
+            self._fill(pieces, infiller, times)
+        tracks = []
+        for p in pieces:
+            ok = np.isfinite(p["lay"][:, :4]).all(axis=1)
+            spread = p.get("spread")
+            tracks.append(
+                Track(
+                    p["id"],
+                    p["frames"][ok],
+                    p["lay"][ok],
+                    p["score"][ok],
+                    p["state"][ok],
+                    p["source"][ok],
+                    phone_id=self._phone_of.get(p["id"]) or None,
+                    spread=None if spread is None else spread[ok],
+                )
+            )
+        return tracks
+
+    def _resolve_set(self) -> list[int]:
+        return sorted(set(self._resolve(np.array(sorted(self._confirmed), np.int64)).tolist()))
+
+    @staticmethod
+    def _dense(tid: int, frames: I64, lay: F64, state, source, score) -> dict:
+        """Expand one track's rows onto every frame number from first to last (NaN holes)."""
+        span = np.arange(frames[0], frames[-1] + 1)
+        pos = frames - frames[0]
+        n = len(span)
+        d_lay = np.full((n, 5), np.nan)
+        d_lay[pos] = lay
+        d_state = np.full(n, State.OCCLUDED, np.int8)
+        d_state[pos] = state
+        d_source = np.full(n, Source.KALMAN, np.int8)
+        d_source[pos] = source
+        d_score = np.full(n, np.nan)
+        d_score[pos] = score
+        # Hidden frames carry the last detected score.
+        filled = np.maximum.accumulate(np.where(np.isfinite(d_score), np.arange(n), 0))
+        d_score = d_score[filled]
+        return {"id": tid, "frames": span, "lay": d_lay, "state": d_state,
+                "source": d_source, "score": d_score}  # fmt: skip
+
+    def _fill(self, pieces: list[dict], infiller: Infiller, times: F64) -> None:
+        gapped = [p for p in pieces if (p["state"] != State.OBSERVED).any()]
+        if not gapped:
+            return
+        b = len(gapped)
+        t_max = max(len(p["frames"]) for p in gapped)
+        layouts = np.full((b, t_max, 5), np.nan)
+        mask = np.zeros((b, t_max), bool)
+        valid = np.zeros((b, t_max), bool)
+        tt = np.zeros((b, t_max))
+        phone = None
+        with_phone = [self._phone_of.get(p["id"]) for p in gapped]
+        if any(with_phone) and any(pf is not None for pf in self._phone_frames):
+            from trackfuse.channels import PHONE_CHANNELS
+
+            phone = np.full((b, t_max, len(PHONE_CHANNELS)), np.nan)
+        for i, p in enumerate(gapped):
+            n = len(p["frames"])
+            obs = p["state"] == State.OBSERVED
+            layouts[i, :n][obs] = p["lay"][obs]
+            mask[i, :n] = obs
+            valid[i, :n] = True
+            tt[i, :n] = times[p["frames"] - 1]
+            tt[i, n:] = tt[i, n - 1] if n else 0.0
+            pid = with_phone[i]
+            if phone is not None and pid:
+                for k, fr in enumerate(p["frames"]):
+                    pf = self._phone_frames[fr - 1]
+                    if pf is not None and pid in set(pf.ids.tolist()):
+                        phone[i, k] = pf.features()[pf.index_of(pid)]
+        batch = InfillBatch(layouts, mask, tt, valid, phone, self.image_size)
+        result = infiller.fill(batch)
+        out = np.asarray(result.layouts, dtype=np.float64)
+        if out.shape != layouts.shape:
+            raise ValueError(
+                f"{infiller.name} returned layouts {out.shape}, expected {layouts.shape}"
+            )
+        spread = None if result.spread is None else np.asarray(result.spread, dtype=np.float64)
+        for i, p in enumerate(gapped):
+            n = len(p["frames"])
+            hidden = p["state"] != State.OBSERVED
+            new = out[i, :n]
+            good = hidden & np.isfinite(new[:, :4]).all(axis=1)
+            if good.any():
+                new_lay = new[good].copy()
+                # Depth the filler could not fill keeps the Kalman-time (smoothed) depth.
+                keep_depth = ~np.isfinite(new_lay[:, 4])
+                new_lay[keep_depth, 4] = p["lay"][good][keep_depth, 4]
+                p["lay"][good] = new_lay
+                p["source"][good] = Source.PREDICTED
+                st = np.full(good.sum(), State.OCCLUDED, np.int8)
+                if self.image_size is not None:
+                    frac = self._inside_fraction(bx.layout_to_xyxy(new_lay))
+                    st[frac < self.config.out_of_view_fraction] = State.OUT_OF_VIEW
+                p["state"][good] = st
+            if spread is not None:
+                sp = np.zeros((n, 5))
+                sp[hidden] = spread[i, :n][hidden]
+                p["spread"] = sp
