@@ -25,9 +25,21 @@ F64 = NDArray[np.float64]
 
 #: Loss at which a frame is evidence for neither hypothesis (same phone / unrelated phone):
 #: range z ~ 2.6 sigma, moving-state probabilities ~0.5 apart, turn z ~ 2.
-NULL_COSTS: dict[str, float] = {"range": 1.0, "motion": 1.0, "turn": 0.7, "rssi": 0.5}
+NULL_COSTS: dict[str, float] = {
+    "range": 1.0,
+    "bias": 0.5,
+    "motion": 1.0,
+    "turn": 0.7,
+    "rssi": 0.5,
+}
 #: Relative weight of each term (RSSI is weak: its path-loss model is rough).
-DEFAULT_WEIGHTS: dict[str, float] = {"range": 1.0, "motion": 0.5, "turn": 0.3, "rssi": 0.15}
+DEFAULT_WEIGHTS: dict[str, float] = {
+    "range": 1.0,
+    "bias": 1.0,
+    "motion": 0.5,
+    "turn": 0.3,
+    "rssi": 0.15,
+}
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +101,7 @@ def range_cost(
     default_ftm_std: float = 1.0,
     min_ftm_std: float = 0.3,
     stale_speed_mps: float = 1.4,
+    nlos_excess_m: float = 1.5,
     loss_scale: float = 2.0,
 ) -> TermCost:
     """Camera range against FTM range, scaled by the combined uncertainty.
@@ -98,6 +111,9 @@ def range_cost(
     `min_ftm_std`, since phones under-report it; `default_ftm_std` where it is missing), the
     depth error of the camera (relative plus absolute), and how far a walker moves while the
     Wi-Fi reading ages. Larger stds make the term more tolerant and less discriminative.
+    The error is one-sided in reality: a blocked line of sight lengthens the FTM path and
+    never shortens it, so an FTM range longer than the track's gets `nlos_excess_m` more
+    std in quadrature (raising it tolerates more blocking and tells near from far less well).
 
     FTM ranges that are NaN or negative (a failed or miscalibrated measurement) give no
     evidence for that frame.
@@ -126,9 +142,78 @@ def range_cost(
         + (stale_speed_mps * age[None]) ** 2
     )  # (N, P, T)
     with np.errstate(invalid="ignore"):
-        z = (tr[:, None] - fr[None]) / np.sqrt(var)
+        d = fr[None] - tr[:, None]  # FTM minus camera, metres
+        z = d / np.sqrt(np.where(d > 0, var + nlos_excess_m**2, var))
     valid = ok_t[:, None] & ok_f[None]
     return _mean_over_frames(robust_loss(np.where(valid, z, 0.0), loss_scale), valid)
+
+
+def range_bias_cost(
+    track_range: ArrayLike,
+    ftm_range: ArrayLike,
+    ftm_std: ArrayLike | None = None,
+    wifi_age: ArrayLike | None = None,
+    *,
+    bias_floor_m: float = 0.3,
+    nlos_bias_m: float = 2.0,
+    clip_sigmas: float = 3.0,
+    track_rel_std: float = 0.05,
+    track_abs_std: float = 0.3,
+    default_ftm_std: float = 1.0,
+    min_ftm_std: float = 0.3,
+    stale_speed_mps: float = 1.4,
+    loss_scale: float = 2.0,
+) -> TermCost:
+    """Is the FTM range systematically longer or shorter than the track's range?
+
+    The per-frame loss of `range_cost` barely tells a pair 1 m apart in range from the right
+    one (both look like noise, frame by frame), but the wrong pair's error keeps its sign. This
+    term tests the window's mean residual against its standard error:
+    with b = mean(r_ftm - r_track), z = max(0, -b - bias_floor_m, b - bias_floor_m -
+    nlos_bias_m) / sqrt(mean(sigma^2) / n_readings), with residuals clipped at `clip_sigmas` sigma (a non-line-of-sight reading shifts the mean
+    by at most that) and n_readings the distinct FTM readings in the window (a held reading
+    counts once). `bias_floor_m` absorbs a phone's constant ranging offset: raising it
+    tolerates worse-calibrated phones and separates people at similar ranges less.
+    `nlos_bias_m` is the extra mean lengthening tolerated when the line of sight is blocked
+    (crowds): FTM is never systematically short, often systematically long.
+    Pairs with fewer than 2 readings give no evidence. Uncertainties as in `range_cost`.
+
+    Args:
+        track_range: (N, T) metres. ftm_range, ftm_std, wifi_age: (P, T) metres, metres, s.
+    Returns:
+        TermCost (N, P); count = frames with both readings.
+    """
+    tr = _as2("track_range", track_range)
+    t = tr.shape[1]
+    fr = _as2("ftm_range", ftm_range, t)
+    fs = np.full_like(fr, default_ftm_std) if ftm_std is None else _as2("ftm_std", ftm_std, t)
+    fs = np.where(np.isfinite(fs) & (fs > 0), np.maximum(fs, min_ftm_std), default_ftm_std)
+    age = np.zeros_like(fr) if wifi_age is None else _as2("wifi_age", wifi_age, t)
+    age = np.where(np.isfinite(age) & (age > 0), age, 0.0)
+    ok_f = np.isfinite(fr) & (fr >= 0)
+    ok_t = np.isfinite(tr) & (tr > 0)
+    prev = np.concatenate([np.full((fr.shape[0], 1), np.nan), fr[:, :-1]], axis=1)
+    fresh = ok_f & ~(np.isfinite(prev) & (fr == prev))  # (P, T) a new reading this frame
+    valid = ok_t[:, None] & ok_f[None]  # (N, P, T)
+    var = (
+        fs[None] ** 2
+        + (track_rel_std * tr[:, None]) ** 2
+        + track_abs_std**2
+        + (stale_speed_mps * age[None]) ** 2
+    )
+    sig = np.sqrt(var)
+    with np.errstate(invalid="ignore"):
+        e = np.clip(fr[None] - tr[:, None], -clip_sigmas * sig, clip_sigmas * sig)
+    count = valid.sum(axis=-1).astype(np.float64)
+    n_read = (valid & fresh[None]).sum(axis=-1).astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(valid, e, 0.0).sum(-1) / count
+        mvar = np.where(valid, var, 0.0).sum(-1) / count
+        excess = np.maximum(np.maximum(-mean - bias_floor_m, mean - bias_floor_m - nlos_bias_m), 0)
+        z = excess / np.sqrt(mvar / n_read)
+    has = n_read >= 2
+    cost = np.where(has, robust_loss(np.where(has, z, 0.0), loss_scale), np.nan)
+    return TermCost(cost, np.where(has, count, 0.0))
 
 
 def _sigmoid(x: F64) -> F64:

@@ -62,12 +62,28 @@ class MatcherConfig:
             history. Lowering it releases wrong pairs faster but lets noise break true ones.
         gate_min_frames: see gate_cost.
         reid_score: evidence a new track needs for `reidentify` to hand it a lost track's id.
+        distinct_margin: a new pair must lead the runner-up track for that phone, and the
+            runner-up phone for that track, by this much evidence. Raising it avoids coin-flip
+            matches among people walking together, at the price of later matches for them.
+        competition: in [0, 1]. Each frame, a pair's gain is reduced by this fraction of the
+            best rival's score (another track for the phone, another phone for the track):
+            explaining away. At 1, a passer-by who fits no better than the phone's owner gains
+            nothing (few wrong matches, few matches in crowds); at 0 every pair scores on its
+            own (ViTag-like).
         motion_window_s: seconds for gait energy, the ground-speed baseline and the heading
             change lag (about two steps).
-        weight_range, weight_motion, weight_turn, weight_rssi: relative term weights
-            (0 switches a term off).
+        weight_range, weight_bias, weight_motion, weight_turn, weight_rssi: relative term
+            weights (0 switches a term off).
+        bias_window_s: seconds over which the range-bias term averages (at least the
+            window): longer separates people at similar ranges better and follows a change of
+            owner later. Its evidence is scaled to that of one W-frame window.
         receiver_height_m: height of the FTM receiver above the ground when it is not at the
             camera centre but on its vertical (needs the camera height); None: at the camera.
+        range_loss_scale: Cauchy scale of the range residual (in standard deviations); smaller
+            punishes moderate range disagreement harder (separates crowds better) and trusts
+            the reported FTM std more.
+        null_range: range loss at which a frame favours neither "same person" nor "someone
+            else"; lowering it demands closer range agreement before a pair gains evidence.
         forget_after_s: buffers and evidence of tracks and phones unseen this long are dropped
             (lost-track memory for re-identification is kept separately).
     """
@@ -79,12 +95,18 @@ class MatcherConfig:
     gate_cost: float = 3.0
     gate_min_frames: int = 3
     reid_score: float = 3.0
+    distinct_margin: float = 2.0
+    competition: float = 0.5
     motion_window_s: float = 1.0
     weight_range: float = C.DEFAULT_WEIGHTS["range"]
+    weight_bias: float = C.DEFAULT_WEIGHTS["bias"]
+    bias_window_s: float = 5.0
     weight_motion: float = C.DEFAULT_WEIGHTS["motion"]
     weight_turn: float = C.DEFAULT_WEIGHTS["turn"]
     weight_rssi: float = C.DEFAULT_WEIGHTS["rssi"]
     receiver_height_m: float | None = None
+    range_loss_scale: float = 2.0
+    null_range: float = C.NULL_COSTS["range"]
     forget_after_s: float = 600.0
 
     def __post_init__(self) -> None:
@@ -92,11 +114,26 @@ class MatcherConfig:
             raise ValueError(f"window_frames must be an int in [1, 1000], got {self.window_frames}")
         if not (isinstance(self.gate_min_frames, int) and self.gate_min_frames >= 1):
             raise ValueError(f"gate_min_frames must be an int >= 1, got {self.gate_min_frames}")
-        for name in ("evidence_half_life_s", "accept_score", "hysteresis", "reid_score"):
+        if not 0.0 <= self.competition <= 1.0:
+            raise ValueError(f"competition must be in [0, 1], got {self.competition}")
+        for name in (
+            "evidence_half_life_s",
+            "accept_score",
+            "hysteresis",
+            "reid_score",
+            "distinct_margin",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {v}")
-        for name in ("gate_cost", "motion_window_s", "forget_after_s"):
+        for name in (
+            "gate_cost",
+            "motion_window_s",
+            "forget_after_s",
+            "range_loss_scale",
+            "null_range",
+            "bias_window_s",
+        ):
             v = getattr(self, name)
             if not v > 0:
                 raise ValueError(f"{name} must be > 0, got {v}")
@@ -106,7 +143,7 @@ class MatcherConfig:
             raise ValueError(
                 f"receiver_height_m must be >= 0 or None, got {self.receiver_height_m}"
             )
-        for name in ("weight_range", "weight_motion", "weight_turn", "weight_rssi"):
+        for name in ("weight_range", "weight_bias", "weight_motion", "weight_turn", "weight_rssi"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {v}")
@@ -115,6 +152,7 @@ class MatcherConfig:
     def weights(self) -> dict[str, float]:
         return {
             "range": self.weight_range,
+            "bias": self.weight_bias,
             "motion": self.weight_motion,
             "turn": self.weight_turn,
             "rssi": self.weight_rssi,
@@ -224,7 +262,8 @@ class PhoneMatcher:
         self.frame_rate = float(frame_rate)
         cfg = self.config
         self._motion_frames = max(2, round(cfg.motion_window_s * frame_rate))
-        self._history = cfg.window_frames + 2 * self._motion_frames + 1
+        self._bias_frames = max(cfg.window_frames, round(cfg.bias_window_s * frame_rate))
+        self._history = max(cfg.window_frames + 2 * self._motion_frames, self._bias_frames) + 1
         hl = cfg.evidence_half_life_s * frame_rate
         self._decay = 0.0 if hl == 0 else 0.5 ** (1.0 / hl)
         self._forget_frames = max(self._history, round(cfg.forget_after_s * frame_rate))
@@ -236,6 +275,9 @@ class PhoneMatcher:
         self._assignment: dict[int, str] = {}  # track id -> phone id (current)
         self._owner_of_phone: dict[str, int] = {}  # phone id -> last track it was matched to
         self._released_by: dict[str, int] = {}  # phone id -> last track that vanished holding it
+        # Tracks that vanished while holding a phone keep their claim (with decaying evidence)
+        # until another track out-evidences them: a hidden person's phone is not up for grabs.
+        self._absent_holders: dict[int, str] = {}
         self._last_cost: dict[tuple[int, str], float] = {}
         self._last_t: float | None = None
 
@@ -346,6 +388,19 @@ class PhoneMatcher:
         score = None
         if combined is not None:
             score = combined.score * scale * (1.0 if self._decay == 0.0 else 1.0 / w)
+            if self.config.competition > 0:
+                # explaining away: a pair's gain is reduced by the best alternative for its
+                # phone (another track) and for its track (another phone)
+                pos = np.maximum(score, 0.0)
+                rival = np.maximum(_runner_up(pos, axis=0), _runner_up(pos, axis=1))
+                score = score - self.config.competition * rival
+        for tid, pid in list(self._absent_holders.items()):
+            ev = self._evidence.get(tid, {})
+            if pid in ev:
+                ev[pid] *= self._decay
+            if ev.get(pid, 0.0) + self.config.hysteresis < self.config.accept_score:
+                del self._absent_holders[tid]  # too old a claim: the phone is free
+                self._released_by[pid] = tid
         for i, tid in enumerate(ids.tolist()):
             ev = self._evidence.setdefault(tid, {})
             for pid in list(ev):
@@ -393,10 +448,11 @@ class PhoneMatcher:
         for pid, owner in self._released_by.items():
             if owner in lost_set:
                 phone_of_lost[owner] = pid
-        for tid, pid in self._assignment.items():  # lost but still held (hidden, kept alive)
+        holders = {**self._absent_holders, **self._assignment}
+        for tid, pid in holders.items():  # lost but still holding its phone
             if tid in lost_set:
                 phone_of_lost[tid] = pid
-        held = {pid: tid for tid, pid in self._assignment.items()}
+        held = {pid: tid for tid, pid in holders.items()}
         cost = np.full((len(new), len(lost)), np.nan)
         for a, n in enumerate(new):
             ev = self._evidence.get(n, {})
@@ -442,7 +498,7 @@ class PhoneMatcher:
         the candidates last seen before each young track was born (the tracker's rule)."""
         if len(new_tracks) == 0 or len(candidates) == 0:
             return {}
-        held = set(self._assignment.values())
+        held = set(self._assignment.values()) | set(self._absent_holders.values())
         for pid, tid in zip(candidates.phone_ids.tolist(), candidates.ids.tolist()):
             # the tracker's record of a candidate's phone, where this matcher has none
             if pid and str(pid) not in self._released_by and str(pid) not in held:
@@ -467,8 +523,13 @@ class PhoneMatcher:
         ]:
             del self._phones[pid]
         for tid in [t for t in self._assignment if t not in alive]:
-            # the track is gone (lost or finished): its phone is free, remember the owner
-            self._released_by[self._assignment.pop(tid)] = tid
+            # the track is gone (hidden, lost or finished): it keeps a claim on its phone
+            self._absent_holders[tid] = self._assignment.pop(tid)
+        for tid in [t for t in self._absent_holders if t in alive]:
+            # back under the same id (the caller re-identified it, or it was only hidden)
+            pid = self._absent_holders.pop(tid)
+            if pid not in self._assignment.values():
+                self._assignment[tid] = pid
 
     def _rename(self, new: int, old: int) -> None:
         if new in self._tracks:
@@ -482,6 +543,7 @@ class PhoneMatcher:
             self._tracks[old] = ring_new
         if new in self._evidence:
             self._evidence[old] = self._evidence.pop(new)
+        self._absent_holders.pop(old, None)
         pid = self._assignment.pop(new, None)
         if pid is None:
             ev = self._evidence.get(old, {})
@@ -489,6 +551,8 @@ class PhoneMatcher:
         if pid is not None:
             for tid in [t for t, p in self._assignment.items() if p == pid]:
                 del self._assignment[tid]
+            for tid in [t for t, p in self._absent_holders.items() if p == pid]:
+                del self._absent_holders[tid]
             self._assignment[old] = pid
             self._owner_of_phone[pid] = old
             if self._released_by.get(pid) == old:
@@ -523,8 +587,17 @@ class PhoneMatcher:
         terms: dict[str, C.TermCost] = {}
         if cfg.weight_range > 0:
             terms["range"] = C.range_cost(
-                tr_range[:, win], ftm[:, win, 0], ftm[:, win, 1], age[:, win]
+                tr_range[:, win],
+                ftm[:, win, 0],
+                ftm[:, win, 1],
+                age[:, win],
+                loss_scale=cfg.range_loss_scale,
             )
+        if cfg.weight_bias > 0:
+            bw = slice(h - self._bias_frames, h)
+            bias = C.range_bias_cost(tr_range[:, bw], ftm[:, bw, 0], ftm[:, bw, 1], age[:, bw])
+            # as much evidence as one W-frame window, however long the bias window is
+            terms["bias"] = C.TermCost(bias.cost, bias.count * (w / self._bias_frames))
         if cfg.weight_rssi > 0:
             terms["rssi"] = C.rssi_cost(tr_range[:, win], rssi[:, win])
         if cfg.weight_motion > 0 or cfg.weight_turn > 0:
@@ -537,30 +610,44 @@ class PhoneMatcher:
                 tr_turn[:, m:] = imf.wrap_angle(heading[:, m:] - heading[:, :-m])
                 ph_turn = imf.phone_heading_change(imu, times, m)
                 terms["turn"] = C.turn_cost(tr_turn[:, win], ph_turn[:, win], speed[:, win])
-        return C.combine_costs(terms, cfg.weights)
+        return C.combine_costs(terms, cfg.weights, {**C.NULL_COSTS, "range": cfg.null_range})
 
     def _assign(
         self, ids: NDArray[np.int64], phone_ids: list[str], combined: C.CombinedCost | None
     ) -> None:
         cfg = self.config
-        n, p = len(ids), len(phone_ids)
-        if n == 0 or p == 0:
-            self._assignment = {
-                t: ph for t, ph in self._assignment.items() if t in set(ids.tolist())
-            }
+        live = ids.tolist()
+        n_live, p = len(live), len(phone_ids)
+        col = {pid: j for j, pid in enumerate(phone_ids)}
+        # absent holders whose phone is in play compete as extra rows for that phone only
+        absent = [t for t, pid in self._absent_holders.items() if pid in col]
+        rows = live + absent
+        n = len(rows)
+        if n_live == 0 or p == 0:
+            self._assignment = {}
             return
         ev = np.array(
-            [[self._evidence[t].get(pid, 0.0) for pid in phone_ids] for t in ids.tolist()]
+            [[self._evidence.get(t, {}).get(pid, 0.0) for pid in phone_ids] for t in rows]
         )
-        current = np.array(
-            [[self._assignment.get(t) == pid for pid in phone_ids] for t in ids.tolist()]
-        )
+        holders = {**self._absent_holders, **self._assignment}
+        current = np.array([[holders.get(t) == pid for pid in phone_ids] for t in rows])
+        if absent:
+            ev[n_live:][~current[n_live:]] = 0.0
         support = ev + cfg.hysteresis * current
         cost = -support
         cost[ev == 0.0] = np.nan  # never any evidence: may not pair
         if combined is not None:
             gated = (combined.cost > cfg.gate_cost) & (combined.evidence >= cfg.gate_min_frames)
-            cost[gated] = np.nan
+            cost[:n_live][gated] = np.nan
+        # A new pair must stand out: lead the runner-up track for its phone and the runner-up
+        # phone for its track by distinct_margin (only positive evidence competes).
+        pos = np.maximum(ev, 0.0)
+        runner_col = _runner_up(pos, axis=0)  # (n, p): best other row in each column
+        runner_row = _runner_up(pos, axis=1)  # (n, p): best other column in each row
+        ambiguous = ~current & (
+            (ev - runner_col < cfg.distinct_margin) | (ev - runner_row < cfg.distinct_margin)
+        )
+        cost[ambiguous] = np.nan
         # Augmented problem: a track may go to its own "no phone" column and a phone to its
         # own "no track" row at cost -accept_score / 2 each, so a pair is used only when its
         # support beats leaving both unmatched (-accept_score in all).
@@ -572,9 +659,27 @@ class PhoneMatcher:
         big[n:, p:] = 0.0
         matches, _, _ = linear_assignment(big)
         new_assignment: dict[int, str] = {}
+        kept_absent: set[int] = set()
         for r, c in matches.tolist():
             if r < n and c < p:
-                tid, pid = int(ids[r]), phone_ids[c]
-                new_assignment[tid] = pid
-                self._owner_of_phone[pid] = tid
+                tid, pid = int(rows[r]), phone_ids[c]
+                if r < n_live:
+                    new_assignment[tid] = pid
+                    self._owner_of_phone[pid] = tid
+                else:
+                    kept_absent.add(tid)
+        for tid in absent:
+            if tid not in kept_absent:  # out-evidenced: the hidden track loses its claim
+                self._released_by[self._absent_holders.pop(tid)] = tid
         self._assignment = new_assignment
+
+
+def _runner_up(x: F64, axis: int) -> F64:
+    """For each entry, the largest other entry along `axis` (0 where there is none)."""
+    a = np.moveaxis(x, axis, 0)
+    if a.shape[0] < 2:
+        return np.zeros_like(x)
+    order = np.sort(a, axis=0)
+    top, second = order[-1], order[-2]
+    out = np.where(a == top[None], second[None], top[None])
+    return np.moveaxis(out, 0, axis)

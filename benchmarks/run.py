@@ -8,13 +8,18 @@ DIR/bench.md.
     gaps of at most 20 frames (`interpolate_tracks`). Detection scores: the Faster R-CNN
     ones are already 0-1; the public (ACF) ones run from about -1 to 140 and are divided by
     100 and clipped to [0, 1] (`--public-scores`; the same input for every tracker).
-(b) Tracker-only milliseconds per frame (median of the update() calls) against boxes per
-    frame, on detections derived from MOT17-04's ground truth (people rows, ids subsampled
-    to reach each density, seeded 2-px jitter, score 0.9).
+(b) Tracker-only milliseconds per frame (median of the update() calls; the lowest of
+    --repeats interleaved runs) against boxes per frame, on detections derived from MOT17-04's
+    ground truth (people rows, ids subsampled to reach each density, seeded 2-px jitter,
+    score 0.9; 600 frames at 30 fps).
 (c) The same for roboflow `trackers` 2.6.1 ByteTrack and BoT-SORT (defaults; BoT-SORT without
     camera-motion compensation, no images), run in their own venv (benchmarks/setup_peers.sh)
     through benchmarks/peer_worker.py in a subprocess, in the same run, so the comparison is
-    a ratio on one machine.
+    a ratio on one machine. Without that venv the peers are skipped and the report says so.
+
+Exit status 2 when a tracker failed on some input (recorded under "errors" in bench.json,
+its combined figure null); bench.json is also written after the speed section, so an
+interrupted run keeps it.
 """
 
 from __future__ import annotations
@@ -249,31 +254,39 @@ def density_detections(
     return f, box, np.full(len(f), 0.9)
 
 
-def speed(trackers: list[str], python: Path | None, quick: bool) -> list[dict]:
+def speed(trackers: list[str], python: Path | None, quick: bool, repeats: int = 3) -> list[dict]:
+    """Median ms per update() against boxes per frame. Each tracker runs `repeats` times,
+    interleaved with the others, and the lowest median is kept: on a shared machine the
+    other load only ever adds time, so the minimum is the least disturbed figure."""
     num_frames = 150 if quick else 600
     rows = []
     for d in DENSITIES if not quick else (5, 45):
         frames, tlwh, scores = density_detections(d, num_frames)
         bpf = len(frames) / num_frames
-        row = {"target_boxes_per_frame": d, "boxes_per_frame": round(bpf, 2)}
+        row: dict = {"target_boxes_per_frame": d, "boxes_per_frame": round(bpf, 2)}
+        medians: dict[str, list[float]] = {t: [] for t in trackers}
+        p90s: dict[str, list[float]] = {t: [] for t in trackers}
+        for _ in range(max(1, repeats)):
+            for t in trackers:
+                if f"{t}_error" in row:
+                    continue
+                try:
+                    if t == "trackfuse":
+                        _, ms = run_trackfuse(frames, tlwh, scores, num_frames, 30.0, (1920, 1080))
+                    else:
+                        _, ms = run_peer(t, frames, tlwh, scores, num_frames, 30.0, python)
+                except Exception as exc:  # noqa: BLE001 - recorded in the report, run goes on
+                    row[f"{t}_error"] = f"{type(exc).__name__}: {exc}"
+                    print(f"benchmarks: {t} failed at density {d}: {exc!r}", file=sys.stderr)
+                    continue
+                medians[t].append(float(np.median(ms[5:])))  # first frames warm up caches
+                p90s[t].append(float(np.percentile(ms[5:], 90)))
         for t in trackers:
-            try:
-                if t == "trackfuse":
-                    _, ms = run_trackfuse(frames, tlwh, scores, num_frames, 30.0, (1920, 1080))
-                else:
-                    _, ms = run_peer(t, frames, tlwh, scores, num_frames, 30.0, python)
-            except Exception as exc:  # noqa: BLE001 - recorded in the report, run goes on
-                row[f"{t}_error"] = f"{type(exc).__name__}: {exc}"
-                row[f"{t}_median_ms"] = row[f"{t}_p90_ms"] = None
-                print(f"benchmarks: {t} failed at density {d}: {exc!r}", file=sys.stderr)
-                continue
-            row[f"{t}_median_ms"] = float(np.median(ms[5:]))  # first frames warm up caches
-            row[f"{t}_p90_ms"] = float(np.percentile(ms[5:], 90))
-        if (
-            "bytetrack" in trackers
-            and row.get("trackfuse_median_ms")
-            and row.get("bytetrack_median_ms")
-        ):
+            ok = bool(medians[t]) and f"{t}_error" not in row
+            row[f"{t}_median_ms"] = min(medians[t]) if ok else None
+            row[f"{t}_p90_ms"] = min(p90s[t]) if ok else None
+            row[f"{t}_median_ms_runs"] = medians[t]
+        if row.get("trackfuse_median_ms") and row.get("bytetrack_median_ms"):
             row["trackfuse_over_bytetrack"] = (
                 row["trackfuse_median_ms"] / row["bytetrack_median_ms"]
             )
@@ -335,6 +348,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True, help="folder for bench.json and bench.md")
     ap.add_argument("--quick", action="store_true", help="2 sequences per set, 2 densities")
     ap.add_argument("--no-peers", action="store_true", help="measure trackfuse only")
+    ap.add_argument("--repeats", type=int, default=3, help="timing runs per tracker (min kept)")
     ap.add_argument(
         "--public-scores",
         choices=SCORE_MAPS,
@@ -382,7 +396,7 @@ def main(argv: list[str] | None = None) -> int:
         atomic_write_text(args.out / "bench.md", md)
         return md
 
-    res["speed"] = speed(trackers, args.peers_python, args.quick)
+    res["speed"] = speed(trackers, args.peers_python, args.quick, args.repeats)
     save()  # the speed section stays even if the accuracy runs are interrupted
     res["accuracy"] = accuracy(trackers, args.peers_python, args.quick, args.public_scores)
     print(save())

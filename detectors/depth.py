@@ -42,10 +42,12 @@ __all__ = [
     "GroundPlaneDepth",
     "HeightPriorDepth",
     "WithDepth",
+    "BODY_RADIUS_M",
     "PERSON_HEIGHT_M",
 ]
 
 PERSON_HEIGHT_M = 1.7  # the height prior: a standing adult, metres
+BODY_RADIUS_M = 0.2  # body axis to the nearest foot along the line of sight (depth, stride)
 
 F64 = NDArray[np.float64]
 
@@ -106,15 +108,19 @@ class ChainedDepth(DepthEstimator):
 class GroundPlaneDepth(DepthEstimator):
     """Depth from where a person's feet meet the ground (a calibrated, static camera).
 
-    The ray through the bottom-centre (u, y2) has camera direction d = ((u - cx)/fx,
-    (y2 - cy)/fy, 1). Below the horizon it meets the ground at z_feet = height_m /
-    ((y2 - cy)/fy * cos(pitch) + sin(pitch)); a point `target_height_m` above the feet lies
-    at z = z_feet - target_height_m * sin(pitch) along the optical axis (x does not enter).
+    The ray through the bottom-centre (u, y2) has camera direction d = (x, y, 1) =
+    ((u - cx)/fx, (y2 - cy)/fy, 1). Below the horizon it meets the ground at z_feet =
+    height_m / (y cos p + sin p) (p: pitch). The box bottom is the person's nearest foot; the
+    body axis stands `body_radius_m` farther along the ray's ground direction, which adds
+    r cos p (cos p - y sin p) / sqrt((cos p - y sin p)^2 + x^2) to z; a point
+    `target_height_m` up that axis lies at z - target_height_m sin p along the optical axis.
 
     Args:
         camera: `CameraModel` with `height_m` and `pitch_deg` (pitch may be None = 0).
         target_height_m: height above the ground of the point whose depth is reported; 0.85
             is the centre of a 1.7 m person (the box centre, as gt/depth.txt). 0 gives feet.
+        body_radius_m: how far the body axis stands behind the nearest foot (body depth and
+            stride); 0 treats the person as a vertical line through the box bottom.
         image_height: when given, boxes whose bottom is within `edge_margin_px` of the image
             bottom get NaN (the feet are probably cut off, so the ray would hit too near).
         max_depth_m: rays that meet the ground farther than this (just below the horizon,
@@ -127,6 +133,7 @@ class GroundPlaneDepth(DepthEstimator):
         camera: CameraModel,
         *,
         target_height_m: float = PERSON_HEIGHT_M / 2,
+        body_radius_m: float = BODY_RADIUS_M,
         image_height: int | None = None,
         edge_margin_px: float = 2.0,
         max_depth_m: float = 200.0,
@@ -140,8 +147,11 @@ class GroundPlaneDepth(DepthEstimator):
             raise ValueError(f"target_height_m must be >= 0 metres, got {target_height_m}")
         if max_depth_m <= 0:
             raise ValueError(f"max_depth_m must be positive, got {max_depth_m}")
+        if body_radius_m < 0:
+            raise ValueError(f"body_radius_m must be >= 0, got {body_radius_m}")
         self.camera = camera
         self.target_height_m = float(target_height_m)
+        self.body_radius_m = float(body_radius_m)
         self.image_height = image_height
         self.edge_margin_px = float(edge_margin_px)
         self.max_depth_m = float(max_depth_m)
@@ -154,8 +164,11 @@ class GroundPlaneDepth(DepthEstimator):
         denom = ray_y * np.cos(pitch) + np.sin(pitch)  # (N,) world-down component of the ray
         with np.errstate(divide="ignore", invalid="ignore"):
             z_feet = np.where(denom > 1e-9, cam.height_m / denom, np.nan)
-        z = z_feet - self.target_height_m * np.sin(pitch)
-        bad = ~(z > 0) | (z_feet > self.max_depth_m)
+        ray_x = ((b[:, 0] + b[:, 2]) / 2.0 - cam.cx) / cam.fx
+        fwd = np.cos(pitch) - ray_y * np.sin(pitch)  # ray's horizontal component, forward
+        axis_shift = self.body_radius_m * np.cos(pitch) * fwd / np.hypot(fwd, ray_x)
+        z = z_feet + axis_shift - self.target_height_m * np.sin(pitch)
+        bad = ~(z > 0) | ~(z_feet <= self.max_depth_m)
         if self.image_height is not None:
             bad |= b[:, 3] >= self.image_height - self.edge_margin_px
         return np.where(bad, np.nan, z)
@@ -164,11 +177,16 @@ class GroundPlaneDepth(DepthEstimator):
 class HeightPriorDepth(DepthEstimator):
     """Depth from the box height, assuming every person is `person_height_m` tall.
 
-    With pitch 0: z = fy * H / (y2 - y1). With a pitch p, the rows y1, y2 see the person's
-    head and feet at angles a_i = atan((y_i - cy) / fy) below the optical axis, so a vertical
-    person H tall stands at horizontal distance D = H / (tan(p + a2) - tan(p + a1)) and its
-    centre at z = D cos p + D (tan(p + a1) + tan(p + a2)) / 2 * sin p (exact for a vertical
-    person of height H, whatever the lateral position; equal to fy H / h at p = 0).
+    The rows y1, y2 are seen at angles below the horizontal b_i = p + atan((y_i - cy) / fy)
+    (p: pitch), t_i = tan(b_i). The person is a vertical cylinder H tall and `body_radius_m`
+    = r deep whose axis stands at horizontal distance D. A circle below the camera shows
+    its near edge lowest and its far edge highest in the image, one above the camera the
+    reverse: the box bottom is the feet circle's edge at D - r sign(t2), the box top the head
+    circle's edge at D + r sign(t1). With y_top the head's depth below the camera:
+    y_top = (D + r sign t1) t1 and y_top + H = (D - r sign t2) t2, so
+    D = (H + r (|t1| + |t2|)) / (t2 - t1), and the centre lies at z = D cos p + (y_top + H/2)
+    sin p along the optical axis. With r = 0 and p = 0 this is the familiar fy H / (y2 - y1).
+    The ground plane is not assumed (people on stairs or a slope are fine).
 
     Errors: proportional to the person's true height / H (children, sitting people read far)
     and to box-height errors (a box cut by an occluder reads far).
@@ -177,6 +195,7 @@ class HeightPriorDepth(DepthEstimator):
         camera: `CameraModel` (fy, cy; pitch_deg used when `use_pitch` and set).
         person_height_m: the prior. Raising it moves every estimate proportionally farther.
         use_pitch: apply the pitch correction when the camera has a pitch.
+        body_radius_m: the cylinder's radius (0: a vertical line; fy H / h at pitch 0).
         min_height_px: boxes shorter than this give NaN (a few pixels of error would be a
             large part of the height).
     """
@@ -187,10 +206,14 @@ class HeightPriorDepth(DepthEstimator):
         *,
         person_height_m: float = PERSON_HEIGHT_M,
         use_pitch: bool = True,
+        body_radius_m: float = BODY_RADIUS_M,
         min_height_px: float = 4.0,
     ) -> None:
         if not person_height_m > 0:
             raise ValueError(f"person_height_m must be positive, got {person_height_m}")
+        if body_radius_m < 0:
+            raise ValueError(f"body_radius_m must be >= 0, got {body_radius_m}")
+        self.body_radius_m = float(body_radius_m)
         self.camera = camera
         self.person_height_m = float(person_height_m)
         self.pitch_rad = float(np.deg2rad(camera.pitch_deg or 0.0)) if use_pitch else 0.0
@@ -199,16 +222,14 @@ class HeightPriorDepth(DepthEstimator):
     def estimate(self, boxes_xyxy: ArrayLike, frame_index: int) -> F64:
         b = _boxes(boxes_xyxy)
         cam, p, height = self.camera, self.pitch_rad, self.person_height_m
+        r = self.body_radius_m
         h_px = b[:, 3] - b[:, 1]
-        if p == 0.0:
-            with np.errstate(divide="ignore"):
-                z = cam.fy * height / h_px
-        else:
-            t1 = np.tan(p + np.arctan((b[:, 1] - cam.cy) / cam.fy))  # head: below horizontal
-            t2 = np.tan(p + np.arctan((b[:, 3] - cam.cy) / cam.fy))  # feet
-            with np.errstate(divide="ignore", invalid="ignore"):
-                horiz = height / (t2 - t1)
-            z = horiz * np.cos(p) + horiz * (t1 + t2) / 2.0 * np.sin(p)
+        t1 = np.tan(p + np.arctan((b[:, 1] - cam.cy) / cam.fy))  # top of the box
+        t2 = np.tan(p + np.arctan((b[:, 3] - cam.cy) / cam.fy))  # bottom: the nearest foot
+        with np.errstate(divide="ignore", invalid="ignore"):
+            horiz = (height + r * (np.abs(t1) + np.abs(t2))) / (t2 - t1)  # D, metres
+        y_top = (horiz + r * np.sign(t1)) * t1
+        z = horiz * np.cos(p) + (y_top + height / 2.0) * np.sin(p)
         return np.where((h_px >= self.min_height_px) & (z > 0) & np.isfinite(z), z, np.nan)
 
 

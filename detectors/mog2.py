@@ -7,20 +7,22 @@ Pipeline per frame (all at `process_scale` of the input, boxes mapped back to in
    person's cast shadow does not widen the box.
 2. Morphology: an opening (removes speckle noise smaller than `open_kernel_px`) then a
    closing (fills holes and joins limbs closer than `close_kernel_px`), elliptic kernels.
-3. External contours -> bounding boxes; boxes are kept if their area is at least
+3. Connected components (8-connected) -> bounding boxes; boxes are kept if their area is at least
    `min_area_px` (at input scale) and at most `max_area_fraction` of the image (a whole-frame
    blob is an illumination change, not a person), and their aspect height / width lies in
    [`min_aspect`, `max_aspect`]; boxes thinner than `box_aspect` are widened to it.
-4. Optional splitting of merged blobs (`split_merged`): a blob wider than
-   `split_width_factor` people of aspect `person_aspect` is cut at the minima of its
-   foreground column profile into round(width * person_aspect / height) pieces, each
-   re-boxed to its own foreground rows.
+4. Optional splitting of merged blobs (`split_merged`), for blobs wider than
+   `split_max_aspect`: people side by side are cut apart at the valleys between their heads
+   in the column profile of the blob's top quarter (`valley_ratio`); a blob without such
+   valleys but wider than `split_width_factor` people of aspect `person_aspect` is cut at
+   the minima of its column profile into round(width * person_aspect / height) pieces. Each
+   piece is re-boxed to its own foreground. People one behind the other stay one box.
 
 Before 4, a small blob just above a taller one (a head cut off at the neck) is merged into
 it (`head_gap_fraction`).
 
-Score: the foreground fill of the box (fraction of its pixels that are foreground) divided
-by `full_fill` and clipped to [0, 1]; a walking silhouette fills about half of its box, so
+Score: the foreground fill of the blob's box before widening (fraction of its pixels that
+are foreground) divided by `full_fill` and clipped to [0, 1]; a walking silhouette fills about half of its box, so
 it scores about 1, while thin or ragged noise blobs score low.
 
 Warm-up: MOG2 needs frames to learn the background. The first `warmup_frames` frames the
@@ -89,10 +91,15 @@ class MOG2Config:
         suppress_ghosts: drop blobs whose outline has stronger edges in the background model
             than in the frame: "ghosts" left where a person stood while being learned into
             the background, then walked away (see `_ghosts`).
-        split_merged: cut blobs wider than `split_width_factor` people into pieces.
+        split_merged: cut merged blobs apart (step 4 of the module docstring).
         person_aspect: the height / width of one person's box, used for splitting.
         split_width_factor: how many people wide a blob must be before it is split; raising
             it splits less often (fewer wrong cuts of wide single people, more merged pairs).
+        split_max_aspect: only blobs wider than this height / width are examined for
+            splitting (a single walking person is thinner).
+        valley_ratio: a gap between two heads is cut when its foreground column count is at
+            most this fraction of the smaller head's. Raising it splits more (also single
+            people with raised arms); lowering it leaves more pairs merged.
         full_fill: the foreground fill at which the score reaches 1.
     """
 
@@ -114,6 +121,8 @@ class MOG2Config:
     split_merged: bool = True
     person_aspect: float = 2.6
     split_width_factor: float = 1.6
+    split_max_aspect: float = 3.0
+    valley_ratio: float = 0.5
     full_fill: float = 0.5
 
     def __post_init__(self) -> None:
@@ -136,6 +145,8 @@ class MOG2Config:
             (self.person_aspect > 0, "person_aspect must be > 0"),
             (self.split_width_factor > 1.0, "split_width_factor must be > 1"),
             (0.0 <= self.head_gap_fraction <= 1.0, "head_gap_fraction must be in [0, 1]"),
+            (self.split_max_aspect > 0, "split_max_aspect must be > 0"),
+            (0.0 <= self.valley_ratio <= 1.0, "valley_ratio must be in [0, 1]"),
             (0.0 < self.full_fill <= 1.0, "full_fill must be in (0, 1]"),
         )
         for ok, message in checks:
@@ -259,16 +270,17 @@ def _blob_boxes(fg: NDArray[np.uint8], c: MOG2Config, max_area: float) -> tuple[
         if bw * bh > max_area:
             continue
         blob = np.isin(labels[y1:y2, x1:x2], members + 1)
-        pieces = 1
-        if c.split_merged and bh > 0:
+        cuts: list[int] = []
+        if c.split_merged and bh > 0 and bh / bw < c.split_max_aspect:
+            cuts = _head_valley_cuts(blob, c.valley_ratio)
             people_wide = bw * c.person_aspect / bh
-            if people_wide >= c.split_width_factor:
-                pieces = int(round(people_wide))
-        if pieces <= 1:
+            if not cuts and people_wide >= c.split_width_factor:
+                cuts = _even_cuts(blob, int(round(people_wide)))
+        if not cuts:
             out_boxes.append(np.array([[x1, y1, x2, y2]], dtype=np.float64))
             out_fill.append(np.array([stats[members + 1, 4].sum() / float(bw * bh)]))
             continue
-        b, f = _split_blob(blob, pieces)
+        b, f = _split_blob(blob, cuts)
         b[:, 0::2] += x1
         b[:, 1::2] += y1
         out_boxes.append(b)
@@ -342,16 +354,41 @@ def _attach_heads(boxes: NDArray, gap_fraction: float) -> NDArray[np.int64]:
     return group
 
 
-def _split_blob(blob: NDArray[np.bool_], pieces: int) -> tuple[NDArray, NDArray]:
-    """Cut a (h, w) blob mask into `pieces` column ranges at its foreground-profile minima.
+def _head_valley_cuts(blob: NDArray[np.bool_], valley_ratio: float) -> list[int]:
+    """Columns between people standing side by side in one blob, from their heads.
 
-    Each cut is placed at the lowest column count within +-1/3 piece width of the evenly
-    spaced position; each piece is re-boxed to its own foreground. Returns boxes (K, 4)
-    relative to the blob's corner and their fill ratios (K,); empty pieces are dropped.
+    The foreground column profile of the blob's top quarter (heads and necks, which stay
+    apart when legs and bags touch) is smoothed; between two peaks at least h / 8 apart, each
+    at least 30 % of the highest, the lowest column is a cut when it is at most
+    `valley_ratio` of the lower peak. Returns the cut columns (sorted, possibly none).
     """
+    from scipy.signal import find_peaks
+
     h, w = blob.shape
-    profile = blob.sum(axis=0).astype(np.float64)
-    profile = np.convolve(profile, np.ones(3) / 3.0, mode="same")
+    top = blob[: max(1, int(round(0.25 * h)))]
+    width = max(3, (w // 12) | 1)
+    profile = np.convolve(top.sum(axis=0).astype(np.float64), np.ones(width) / width, "same")
+    if profile.max() <= 0:
+        return []
+    peaks, _ = find_peaks(
+        np.concatenate([[0.0], profile, [0.0]]),
+        height=0.3 * profile.max(),
+        distance=max(1, h // 8),
+    )
+    peaks = peaks - 1
+    cuts = []
+    for a, b in zip(peaks[:-1], peaks[1:]):
+        valley = a + int(np.argmin(profile[a : b + 1]))
+        if profile[valley] <= valley_ratio * min(profile[a], profile[b]):
+            cuts.append(valley)
+    return cuts
+
+
+def _even_cuts(blob: NDArray[np.bool_], pieces: int) -> list[int]:
+    """`pieces - 1` cuts, each at the lowest column count within +-1/3 piece width of the
+    evenly spaced position."""
+    w = blob.shape[1]
+    profile = np.convolve(blob.sum(axis=0).astype(np.float64), np.ones(3) / 3.0, mode="same")
     step = w / pieces
     cuts = [0]
     for i in range(1, pieces):
@@ -359,9 +396,18 @@ def _split_blob(blob: NDArray[np.bool_], pieces: int) -> tuple[NDArray, NDArray]
         lo = max(cuts[-1] + 1, int(centre - step / 3))
         hi = min(w - 1, int(centre + step / 3) + 1)
         cuts.append(lo + int(np.argmin(profile[lo:hi])) if hi > lo else int(centre))
-    cuts.append(w)
+    return cuts[1:]
+
+
+def _split_blob(blob: NDArray[np.bool_], cuts: list[int]) -> tuple[NDArray, NDArray]:
+    """Cut a (h, w) blob mask at the given columns; each piece is re-boxed to its own
+    foreground. Returns boxes (K, 4) relative to the blob's corner and their fill ratios
+    (K,); empty pieces are dropped.
+    """
+    w = blob.shape[1]
+    edges = [0, *cuts, w]
     boxes, fills = [], []
-    for a, b in zip(cuts[:-1], cuts[1:]):
+    for a, b in zip(edges[:-1], edges[1:]):
         part = blob[:, a:b]
         rows = np.flatnonzero(part.any(axis=1))
         cols = np.flatnonzero(part.any(axis=0))
@@ -370,5 +416,5 @@ def _split_blob(blob: NDArray[np.bool_], pieces: int) -> tuple[NDArray, NDArray]
         x1, x2 = a + cols[0], a + cols[-1] + 1
         y1, y2 = rows[0], rows[-1] + 1
         boxes.append([x1, y1, x2, y2])
-        fills.append(part.sum() / float((x2 - x1) * (y2 - y1)))
+        fills.append(part[y1:y2, cols[0] : cols[-1] + 1].sum() / float((x2 - x1) * (y2 - y1)))
     return np.asarray(boxes, dtype=np.float64).reshape(-1, 4), np.asarray(fills, dtype=np.float64)

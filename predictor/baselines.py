@@ -15,20 +15,17 @@ window (B, T, 5) in the normalised space with an L2 loss over all frames:
 - MID is the diffusion network of trackfuse.predictor.model with TAM, LEM and MFM off
   (`mid_config`), sampled by the same scheduler.
 
-`LinearInfiller` (interpolation inside gaps, constant-velocity extrapolation at the ends from the
-last two seen frames) is the training-free reference.
+The training-free references (linear interpolation / extrapolation, Kalman + RTS smoothing) are
+trackfuse.infillers' `LinearInfiller` and `KalmanInfiller`; the experiments use those.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-
-from trackfuse.infill import InfillBatch, Infiller, InfillResult
 from trackfuse.predictor.model import LAYOUT_DIM, encoder
 from trackfuse.predictor.windows import _check_bounds
 
@@ -116,9 +113,13 @@ class LSTMEncDec(RegressionBaseline):
         super().__init__(cfg)
         d = cfg.d_model
         self.fc_in = nn.Linear(self.in_dim, d)
-        self.enc = nn.LSTM(d, d, cfg.n_layers, batch_first=True, dropout=cfg.dropout if cfg.n_layers > 1 else 0.0)
+        self.enc = nn.LSTM(
+            d, d, cfg.n_layers, batch_first=True, dropout=cfg.dropout if cfg.n_layers > 1 else 0.0
+        )
         self.queries = nn.Parameter(torch.randn(1, cfg.length, d) * 0.02)
-        self.dec = nn.LSTM(d, d, cfg.n_layers, batch_first=True, dropout=cfg.dropout if cfg.n_layers > 1 else 0.0)
+        self.dec = nn.LSTM(
+            d, d, cfg.n_layers, batch_first=True, dropout=cfg.dropout if cfg.n_layers > 1 else 0.0
+        )
         self.fc_out = nn.Linear(d, LAYOUT_DIM)
 
     def predict(self, x, mask, phone, *, context=None, group=None) -> torch.Tensor:  # noqa: ANN001
@@ -136,7 +137,9 @@ class TransformerEncDec(RegressionBaseline):
         self.pos = nn.Parameter(torch.randn(1, cfg.length, d) * 0.02)
         self.queries = nn.Parameter(torch.randn(1, cfg.length, d) * 0.02)
         self.enc = encoder(cfg, cfg.n_layers)
-        layer = nn.TransformerDecoderLayer(d, cfg.n_heads, cfg.d_ff, cfg.dropout, batch_first=True, norm_first=True)
+        layer = nn.TransformerDecoderLayer(
+            d, cfg.n_heads, cfg.d_ff, cfg.dropout, batch_first=True, norm_first=True
+        )
         self.dec = nn.TransformerDecoder(layer, cfg.n_layers)
         self.norm = nn.LayerNorm(d)
         self.fc_out = nn.Linear(d, LAYOUT_DIM)
@@ -229,34 +232,3 @@ BASELINE_CLASSES: dict[str, type[RegressionBaseline]] = {
 
 def build_baseline(cfg: BaselineConfig) -> RegressionBaseline:
     return BASELINE_CLASSES[cfg.name](cfg)
-
-
-class LinearInfiller(Infiller):
-    """Linear interpolation inside gaps; constant-velocity extrapolation beyond the first / last
-    seen frame (from the two nearest seen frames, over `times`); constant when only one frame
-    is seen; NaN for a window with none. Seen frames are returned unchanged."""
-
-    name = "linear"
-
-    def fill(self, batch: InfillBatch) -> InfillResult:
-        b, t = batch.shape
-        out = np.full((b, t, 5), np.nan)
-        for i in range(b):
-            seen = np.flatnonzero(batch.mask[i] & batch.valid[i] & np.isfinite(batch.layouts[i]).all(axis=1))
-            if len(seen) == 0:
-                continue
-            ts, lay = batch.times[i], batch.layouts[i]
-            for c in range(5):
-                out[i, :, c] = np.interp(ts, ts[seen], lay[seen, c])
-            if len(seen) >= 2:
-                for a, bb, ref, sel in (
-                    (seen[0], seen[1], seen[0], ts < ts[seen[0]]),
-                    (seen[-2], seen[-1], seen[-1], ts > ts[seen[-1]]),
-                ):
-                    dt = ts[bb] - ts[a]
-                    if dt > 0 and sel.any():
-                        vel = (lay[bb] - lay[a]) / dt  # per second
-                        out[i, sel] = lay[ref] + (ts[sel] - ts[ref])[:, None] * vel
-            out[i, :, 2:] = np.maximum(out[i, :, 2:], 1e-3)  # sizes and depth stay positive
-            out[i, seen] = lay[seen]
-        return InfillResult(out)

@@ -20,12 +20,12 @@ from typing import Any
 
 import torch
 import torch.nn as nn
-
-from trackfuse.io_atomic import atomic_path
 from trackfuse.predictor.baselines import REGRESSION_MODELS, BaselineConfig, build_baseline
 from trackfuse.predictor.model import LTrajDiff, LTrajDiffConfig, mid_config
 from trackfuse.predictor.normalize import Normalizer
 from trackfuse.predictor.windows import WindowConfig
+
+from trackfuse.io_atomic import atomic_path
 
 FORMAT = "trackfuse-predictor"
 VERSION = 1
@@ -45,7 +45,9 @@ def make_config(name: str, **overrides: Any) -> LTrajDiffConfig | BaselineConfig
     cls = LTrajDiffConfig if name in DIFFUSION_MODELS else BaselineConfig
     unknown = set(overrides) - _fields(cls)
     if unknown:
-        raise ValueError(f"model {name!r} has no settings {sorted(unknown)}; known: {sorted(_fields(cls))}")
+        raise ValueError(
+            f"model {name!r} has no settings {sorted(unknown)}; known: {sorted(_fields(cls))}"
+        )
     if name == "ltrajdiff":
         return LTrajDiffConfig(**overrides)
     if name == "mid":
@@ -115,7 +117,9 @@ def read_payload(path: str | Path) -> dict:
     except Exception as exc:  # corrupt file, pickle of another kind, ...
         raise ValueError(f"{path} is not a trackfuse predictor checkpoint ({exc})") from exc
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise ValueError(f"{path} is not a trackfuse predictor checkpoint (format {FORMAT!r} expected)")
+        raise ValueError(
+            f"{path} is not a trackfuse predictor checkpoint (format {FORMAT!r} expected)"
+        )
     if payload.get("version") != VERSION:
         raise ValueError(
             f"{path}: checkpoint version {payload.get('version')} is not supported (this trackfuse "
@@ -134,7 +138,9 @@ def load_checkpoint(path: str | Path | None = None) -> Checkpoint:
         if name not in DIFFUSION_MODELS:
             cfg_dict.pop("name", None)
         cfg = make_config(name, **cfg_dict)
-        window = WindowConfig(**{**payload["window"], "channels": tuple(payload["window"]["channels"])})
+        window = WindowConfig(
+            **{**payload["window"], "channels": tuple(payload["window"]["channels"])}
+        )
         normalizer = Normalizer.from_dict(payload["normalizer"])
     except (TypeError, ValueError, KeyError) as exc:
         raise ValueError(f"{path}: checkpoint config does not fit this trackfuse ({exc})") from exc

@@ -32,24 +32,62 @@ from pathlib import Path
 
 import numpy as np
 import torch
-
-from trackfuse.infill import InfillBatch, Infiller
-from trackfuse.io_atomic import atomic_write_text
-from trackfuse.metrics.trajectory import iou_d, mse_t
-from trackfuse.predictor.baselines import LinearInfiller
 from trackfuse.predictor.checkpoint import DIFFUSION_MODELS, load_checkpoint, read_payload
 from trackfuse.predictor.infiller import PredictorInfiller
 from trackfuse.predictor.model import random_mask
 from trackfuse.predictor.train import TrainConfig, train
-from trackfuse.predictor.windows import Windows, WindowConfig, load_windows, synthetic_windows
+from trackfuse.predictor.windows import WindowConfig, Windows, load_windows, synthetic_windows
 
-TABLE1_MODELS = ("linear", "lstm", "xtranslator", "transformer", "unet", "mid", "hivt", "ltrajdiff")
-TABLE2_MODELS = ("linear", "unet", "transformer", "hivt", "mid", "ltrajdiff")
+from trackfuse.infill import InfillBatch, Infiller, InfillResult
+from trackfuse.infillers import KalmanInfiller, LinearInfiller
+from trackfuse.io_atomic import atomic_write_text
+from trackfuse.metrics.trajectory import iou_d, mse_t
+
+TABLE1_MODELS = (
+    "linear",
+    "kalman",
+    "lstm",
+    "xtranslator",
+    "transformer",
+    "unet",
+    "mid",
+    "hivt",
+    "ltrajdiff",
+)
+TABLE2_MODELS = ("linear", "kalman", "unet", "transformer", "hivt", "mid", "ltrajdiff")
 ABLATIONS = {
     "w/o RMS": {"use_rms": False},
     "w/o MFM": {"use_mfm": False},
     "w/o TAM": {"use_tam": False},
     "w/o LEM": {"use_lem": False},
+}
+
+
+class WithFallback(Infiller):
+    """`primary`, with the frames it leaves NaN filled by `fallback` (so every model is scored
+    on the same frames)."""
+
+    def __init__(self, primary: Infiller, fallback: Infiller) -> None:
+        self.primary, self.fallback = primary, fallback
+        self.name = primary.name
+
+    def fill(self, batch: InfillBatch) -> InfillResult:
+        a = self.primary.fill(batch)
+        lay = a.layouts
+        if np.isnan(lay).any():
+            lay = np.where(np.isnan(lay), self.fallback.fill(batch).layouts, lay)
+        return InfillResult(lay, a.spread)
+
+
+def _linear() -> Infiller:
+    return LinearInfiller(max_gap_s=1e6, extrapolate=True, max_extrapolate_s=1e6)
+
+
+# training-free references (trackfuse.infillers), with no gap or extrapolation limit; depth
+# where they leave it NaN (no seen depth on one side) and Kalman's ends come from `_linear`
+REFERENCE = {
+    "linear": lambda: WithFallback(_linear(), _linear()),
+    "kalman": lambda: WithFallback(KalmanInfiller(max_gap_s=1e6), _linear()),
 }
 MODALITIES = {"w/o mobile": {"use_mobile": False}, "w/o visual": {"use_visual": False}}
 
@@ -140,8 +178,13 @@ class Runner:
         if path.is_file():
             ts = read_payload(path).get("train_state") or {}
             history = json.loads(ts.get("history", "[]"))
-            done = int(ts.get("epoch", 0)) >= cfg.epochs or int(ts.get("bad_epochs", 0)) >= cfg.patience
-            if done or (cfg.max_minutes and history and history[-1]["seconds"] > 60 * cfg.max_minutes):
+            done = (
+                int(ts.get("epoch", 0)) >= cfg.epochs
+                or int(ts.get("bad_epochs", 0)) >= cfg.patience
+            )
+            if done or (
+                cfg.max_minutes and history and history[-1]["seconds"] > 60 * cfg.max_minutes
+            ):
                 return path
             resume = True
         self.log(f"training {name} {variant} seed {seed}{' (resuming)' if resume else ''}")
@@ -154,8 +197,8 @@ class Runner:
         return path
 
     def infiller(self, name: str, path: Path | None, **kw) -> Infiller:  # noqa: ANN003
-        if name == "linear":
-            return LinearInfiller()
+        if name in REFERENCE:
+            return REFERENCE[name]()
         kw = {"steps": self.p.ddim_steps, "samples": self.p.samples, "threads": self.threads, **kw}
         return PredictorInfiller(load_checkpoint(path), **kw)
 
@@ -168,11 +211,14 @@ class Runner:
         atomic_write_text(f, json.dumps(r, indent=1))
         return r
 
-    def eval_model(self, name: str, variant: str, overrides: dict, seed: int, masks: dict[str, np.ndarray]) -> dict:
-        path = None if name == "linear" else self.trained(name, variant, overrides, seed)
+    def eval_model(
+        self, name: str, variant: str, overrides: dict, seed: int, masks: dict[str, np.ndarray]
+    ) -> dict:
+        path = None if name in REFERENCE else self.trained(name, variant, overrides, seed)
         out = {}
         filler = None
         for mk, mask in masks.items():
+
             def run(mask=mask):  # noqa: ANN001, ANN202
                 nonlocal filler
                 filler = filler or self.infiller(name, path)
@@ -201,7 +247,7 @@ def run_protocol(out: Path, protocol: Protocol, train_w: Windows, val_w: Windows
     # Table 1 and 2
     t1: dict = {}
     for name in TABLE1_MODELS:
-        seeds = 1 if name == "linear" else protocol.seeds
+        seeds = 1 if name in REFERENCE else protocol.seeds
         rows = [r.eval_model(name, "full", {}, s, masks) for s in range(seeds)]
         t1[name] = rows
     summary["table1"] = {n: {k: _mean_std([row["random"] for row in rows], k) for k in
@@ -249,7 +295,10 @@ def sampler_table(r: Runner, mask: np.ndarray) -> dict:
     batch32 = InfillBatch(w.layouts[b32], m[b32], w.times[b32], np.ones_like(m[b32]), w.phone[b32])
     rows = {}
     k = ckpt.config.diffusion_steps
-    for label, kw in [(f"DDPM {k}", {"sampler": "ddpm"})] + [(f"DDIM {s}", {"steps": s}) for s in (5, 10, 20, 50)]:
+    for label, kw in [(f"DDPM {k}", {"sampler": "ddpm"})] + [
+        (f"DDIM {s}", {"steps": s}) for s in (5, 10, 20, 50)
+    ]:
+
         def run(kw=kw):  # noqa: ANN001, ANN202
             filler = PredictorInfiller(ckpt, samples=1, threads=r.threads, **kw)
             res = evaluate(filler, w, m)
@@ -306,8 +355,13 @@ def markdown(s: dict) -> str:
               "| model | 10 of 50: MSE-T | IoU-D | 1 of 50: MSE-T | IoU-D |", "|---|---|---|---|---|"]  # fmt: skip
     for n, v in s["table2"].items():
         a, b = v["10_of_50"], v["1_of_50"]
-        lines.append(f"| {n} | {f(a['mse_t'])} | {f(a['iou_d'])} | {f(b['mse_t'])} | {f(b['iou_d'])} |")
-    for title, key in (("Table 3: module ablation", "table3"), ("Table 4: modality ablation", "table4")):
+        lines.append(
+            f"| {n} | {f(a['mse_t'])} | {f(a['iou_d'])} | {f(b['mse_t'])} | {f(b['iou_d'])} |"
+        )
+    for title, key in (
+        ("Table 3: module ablation", "table3"),
+        ("Table 4: modality ablation", "table4"),
+    ):
         lines += ["", f"## {title} (seed 0)", "",
                   "| variant | random: MSE-T | IoU-D | IoU-D (clamped) | 1 of 50: MSE-T | IoU-D |",
                   "|---|---|---|---|---|---|"]  # fmt: skip
@@ -315,8 +369,13 @@ def markdown(s: dict) -> str:
             a, b = v["random"], v["1_of_50"]
             lines.append(f"| {n} | {f(a['mse_t'])} | {f(a['iou_d'])} | {f(a['iou_d_clamped'])} | "
                          f"{f(b['mse_t'])} | {f(b['iou_d'])} |")  # fmt: skip
-    lines += ["", "## Sampler (LTrajDiff seed 0, random obstruction, 1 sample)", "",
-              "| sampler | MSE-T | IoU-D | ms per 32 windows |", "|---|---|---|---|"]
+    lines += [
+        "",
+        "## Sampler (LTrajDiff seed 0, random obstruction, 1 sample)",
+        "",
+        "| sampler | MSE-T | IoU-D | ms per 32 windows |",
+        "|---|---|---|---|",
+    ]
     for n, v in s["sampler"].items():
         lines.append(f"| {n} | {f(v['mse_t'])} | {f(v['iou_d'])} | {f(v['ms_per_32'])} |")
     fs = s["fill32"]
@@ -338,7 +397,7 @@ def plot_examples(r: Runner, mask: np.ndarray, path: Path, n: int = 4) -> None:
     w = r.test_w[idx]
     m = mask[idx]
     batch = InfillBatch(w.layouts, m, w.times, np.ones_like(m), w.phone)
-    preds = {"linear": LinearInfiller().fill(batch).layouts}
+    preds = {"linear": REFERENCE["linear"]().fill(batch).layouts}
     for name in ("transformer", "ltrajdiff"):
         p = r.model_path(name, "full", 0)
         if p.is_file():
@@ -363,7 +422,9 @@ def plot_examples(r: Runner, mask: np.ndarray, path: Path, n: int = 4) -> None:
 
 
 # ----------------------------------------------------------------------------- data + CLI
-def corpus_windows(args: argparse.Namespace, out: Path, quick: bool) -> tuple[Windows, Windows, Windows]:
+def corpus_windows(
+    args: argparse.Namespace, out: Path, quick: bool
+) -> tuple[Windows, Windows, Windows]:
     cfg = WindowConfig()
     if args.synthetic:
         n = 6 if quick else 60
@@ -382,7 +443,9 @@ def corpus_windows(args: argparse.Namespace, out: Path, quick: bool) -> tuple[Wi
         for split, count in sizes.items():
             folder = out / "corpus" / split
             if not folder.is_dir() or not any(folder.glob("*/seqinfo.ini")):
-                simulate_corpus(out / "corpus", split, count, frames=frames, video=False, progress=False)
+                simulate_corpus(
+                    out / "corpus", split, count, frames=frames, video=False, progress=False
+                )
             parts[split] = load_windows(folder, cfg)
         train_w, val_w, test_w = parts["train"], parts["val"], parts["test"]
     if val_w is None:
@@ -402,10 +465,20 @@ def run_command(args: argparse.Namespace) -> int:
     if args.max_minutes:
         protocol = Protocol(**{**protocol.__dict__, "max_minutes": args.max_minutes})
     train_w, val_w, test_w = corpus_windows(args, out, args.quick)
-    s = run_protocol(out, protocol, train_w, val_w, test_w, progress=not args.quiet, threads=args.threads)
+    s = run_protocol(
+        out, protocol, train_w, val_w, test_w, progress=not args.quiet, threads=args.threads
+    )
     if args.vifi:
         vifi_w = load_windows(args.vifi, WindowConfig())
-        run_protocol(out / "vifi", protocol, train_w, val_w, vifi_w, progress=not args.quiet, threads=args.threads)
+        run_protocol(
+            out / "vifi",
+            protocol,
+            train_w,
+            val_w,
+            vifi_w,
+            progress=not args.quiet,
+            threads=args.threads,
+        )
     print(f"wrote {out / 'predictor.md'} and {out / 'predictor.json'}")
     print(json.dumps(s["targets"], indent=1))
     return 0
@@ -417,13 +490,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="LTrajDiff against the baselines: tables 1-4 and the sampler table",
         description=__doc__.split("\n\n")[1] if __doc__ else None,
     )
-    p.add_argument("--out", required=True, help="output folder (models and results are cached here)")
+    p.add_argument(
+        "--out", required=True, help="output folder (models and results are cached here)"
+    )
     p.add_argument("--quick", action="store_true", help="a small version of the whole protocol")
-    p.add_argument("--train", nargs="+", help="training sequence folders (default: simulate a corpus)")
-    p.add_argument("--val", nargs="+", help="validation folders (default: held-out training scenes)")
+    p.add_argument(
+        "--train", nargs="+", help="training sequence folders (default: simulate a corpus)"
+    )
+    p.add_argument(
+        "--val", nargs="+", help="validation folders (default: held-out training scenes)"
+    )
     p.add_argument("--test", nargs="+", help="test sequence folders")
     p.add_argument("--vifi", nargs="+", help="converted Vi-Fi folders: also evaluate there")
-    p.add_argument("--synthetic", action="store_true", help="use the toy generator instead of the simulator")
+    p.add_argument(
+        "--synthetic", action="store_true", help="use the toy generator instead of the simulator"
+    )
     p.add_argument("--seeds", type=int, default=0, help="training seeds for Table 1 (default 3)")
     p.add_argument("--epochs", type=int, default=0, help="maximum epochs per model")
     p.add_argument("--max-minutes", type=float, default=0.0, help="training budget per model")

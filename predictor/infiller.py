@@ -26,11 +26,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from trackfuse.predictor.checkpoint import Checkpoint, load_checkpoint
+from trackfuse.predictor.scheduler import DDIMScheduler, DDPMScheduler, sample_loop
 
 from trackfuse.channels import PHONE_CHANNELS
 from trackfuse.infill import InfillBatch, Infiller, InfillResult
-from trackfuse.predictor.checkpoint import Checkpoint, load_checkpoint
-from trackfuse.predictor.scheduler import DDIMScheduler, DDPMScheduler, sample_loop
 
 
 class PredictorInfiller(Infiller):
@@ -79,9 +79,13 @@ class PredictorInfiller(Infiller):
         if self.diffusion:
             k = self.cfg.diffusion_steps
             if sampler == "ddpm":
-                self.scheduler: DDPMScheduler = DDPMScheduler(k, schedule=self.cfg.schedule)
+                self.scheduler: DDPMScheduler = DDPMScheduler(
+                    k, schedule=self.cfg.schedule, prediction_type=self.cfg.prediction_type
+                )
             else:
-                self.scheduler = DDIMScheduler(k, schedule=self.cfg.schedule, eta=eta)
+                self.scheduler = DDIMScheduler(
+                    k, schedule=self.cfg.schedule, eta=eta, prediction_type=self.cfg.prediction_type
+                )
                 self.scheduler.set_timesteps(steps)
 
     # ------------------------------------------------------------------------- checks
@@ -121,7 +125,9 @@ class PredictorInfiller(Infiller):
         b, t = batch.shape
         t_model = self.cfg.length
         if t > t_model:
-            raise ValueError(f"windows of {t} frames are longer than the model's {t_model}; cut them")
+            raise ValueError(
+                f"windows of {t} frames are longer than the model's {t_model}; cut them"
+            )
         self._check_rate(batch)
         finite = np.isfinite(batch.layouts).all(axis=2)
         seen = batch.mask & batch.valid & finite  # (B, T)
@@ -210,4 +216,6 @@ class LTrajDiffInfiller(PredictorInfiller):
     def __init__(self, checkpoint: Checkpoint | str | Path | None = None, **kwargs) -> None:  # noqa: ANN003
         super().__init__(checkpoint, **kwargs)
         if self.ckpt.name != "ltrajdiff":
-            raise ValueError(f"{self.ckpt.path}: holds {self.ckpt.name!r}, not an LTrajDiff checkpoint")
+            raise ValueError(
+                f"{self.ckpt.path}: holds {self.ckpt.name!r}, not an LTrajDiff checkpoint"
+            )

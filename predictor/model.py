@@ -27,7 +27,6 @@ from dataclasses import asdict, dataclass, field
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-
 from trackfuse.predictor.windows import _check_bounds
 
 LAYOUT_DIM = 5
@@ -44,6 +43,8 @@ class LTrajDiffConfig:
         n_enc_layers: layers of TAM and of LEM; n_dec_layers: denoiser decoder layers.
         d_ff: feed-forward width; dropout: dropout probability.
         diffusion_steps: K of the forward process; schedule: "cosine" or "linear" betas.
+        prediction_type: what the denoiser regresses: "epsilon" (the paper: the noise) or
+            "sample" (the clean layouts y_0; same sampler, diffusers' convention).
         use_rms: train with the random mask strategy (off: a fixed ratio `fixed_mask_ratio`
             of shuffled positions, MAE style).
         use_tam / use_lem / use_mfm: the modules (off: see the module docstring).
@@ -61,6 +62,7 @@ class LTrajDiffConfig:
     dropout: float = field(default=0.1, metadata={"bounds": (0.0, 0.9)})
     diffusion_steps: int = field(default=1000, metadata={"bounds": (2, 10000)})
     schedule: str = "cosine"
+    prediction_type: str = "epsilon"
     use_rms: bool = True
     fixed_mask_ratio: float = field(default=0.75, metadata={"bounds": (0.0, 0.98)})
     use_tam: bool = True
@@ -73,6 +75,10 @@ class LTrajDiffConfig:
         _check_bounds(self)
         if self.d_model % self.n_heads:
             raise ValueError(f"d_model {self.d_model} must be divisible by n_heads {self.n_heads}")
+        if self.prediction_type not in ("epsilon", "sample"):
+            raise ValueError(
+                f"prediction_type must be 'epsilon' or 'sample', got {self.prediction_type!r}"
+            )
         if self.schedule not in ("cosine", "linear"):
             raise ValueError(f"schedule must be 'cosine' or 'linear', got {self.schedule!r}")
         if not (self.use_mobile or self.use_visual):
@@ -192,7 +198,9 @@ class MFM(nn.Module):
     def __init__(self, cfg: LTrajDiffConfig) -> None:
         super().__init__()
         self.f = nn.Linear(cfg.d_model, 2 * cfg.d_model)
-        self.g = nn.Sequential(nn.Linear(cfg.d_model, cfg.d_model), nn.GELU(), nn.Linear(cfg.d_model, cfg.d_model))
+        self.g = nn.Sequential(
+            nn.Linear(cfg.d_model, cfg.d_model), nn.GELU(), nn.Linear(cfg.d_model, cfg.d_model)
+        )
 
     def forward(self, e: torch.Tensor, o: torch.Tensor) -> torch.Tensor:
         mu, s = self.f(e).chunk(2, dim=-1)  # (B, T, D) each
@@ -210,7 +218,9 @@ class Denoiser(nn.Module):
         self.fc_in = nn.Linear(LAYOUT_DIM, d)
         self.pos = nn.Parameter(torch.zeros(1, cfg.length, d))
         self.step = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, d))
-        layer = nn.TransformerDecoderLayer(d, cfg.n_heads, cfg.d_ff, cfg.dropout, batch_first=True, norm_first=True)
+        layer = nn.TransformerDecoderLayer(
+            d, cfg.n_heads, cfg.d_ff, cfg.dropout, batch_first=True, norm_first=True
+        )
         self.decoder = nn.TransformerDecoder(layer, cfg.n_dec_layers)
         self.norm = nn.LayerNorm(d)
         self.fc_out = nn.Linear(d, LAYOUT_DIM)
@@ -234,7 +244,9 @@ class LTrajDiff(nn.Module):
     def __init__(self, cfg: LTrajDiffConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        in_dim = (LAYOUT_DIM + 1 if cfg.use_visual else 0) + (cfg.phone_dim if cfg.use_mobile else 0)
+        in_dim = (LAYOUT_DIM + 1 if cfg.use_visual else 0) + (
+            cfg.phone_dim if cfg.use_mobile else 0
+        )
         if in_dim == 0:
             raise ValueError("LTrajDiff needs an input: phone_dim is 0 and use_visual is off")
         self.tam = TAM(cfg, in_dim)
@@ -243,9 +255,12 @@ class LTrajDiff(nn.Module):
         self.denoiser = Denoiser(cfg)
         from trackfuse.predictor.scheduler import DDPMScheduler
 
-        self.train_scheduler = DDPMScheduler(cfg.diffusion_steps, schedule=cfg.schedule)
+        self.train_scheduler = DDPMScheduler(cfg.diffusion_steps, schedule=cfg.schedule,
+                                             prediction_type=cfg.prediction_type)  # fmt: skip
 
-    def condition_input(self, x: torch.Tensor, mask: torch.Tensor, phone: torch.Tensor) -> torch.Tensor:
+    def condition_input(
+        self, x: torch.Tensor, mask: torch.Tensor, phone: torch.Tensor
+    ) -> torch.Tensor:
         """The per-frame TAM input: [interp(x on seen frames) (5), m (1)] and/or s (C)."""
         parts = []
         if self.cfg.use_visual:
@@ -287,14 +302,15 @@ class LTrajDiff(nn.Module):
         group: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
-        """L2 noise-prediction loss: one random step k per window. x0 (B, T, 5) normalised."""
+        """L2 loss of the denoiser at one random step k per window (on eps, or on y_0 with
+        prediction_type "sample"). x0 (B, T, 5) normalised."""
         del context, group
         b = x0.shape[0]
         k = torch.randint(0, self.cfg.diffusion_steps, (b,), generator=generator).to(x0.device)
         eps = torch.randn(x0.shape, generator=generator).to(x0.device)
         y = self.train_scheduler.add_noise(x0, eps, k)  # y_k = sqrt(a_bar) x0 + sqrt(1-a_bar) eps
-        eps_hat = self.denoise(y, k, self.encode(x0, mask, phone))
-        return F.mse_loss(eps_hat, eps)
+        out = self.denoise(y, k, self.encode(x0, mask, phone))
+        return F.mse_loss(out, x0 if self.cfg.prediction_type == "sample" else eps)
 
 
 def mid_config(**kw) -> LTrajDiffConfig:

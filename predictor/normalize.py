@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from numpy.typing import NDArray
-
 from trackfuse.predictor.windows import Windows
 
 LAYOUT_NAMES = ("cx", "cy", "w", "h", "depth")
@@ -92,7 +91,9 @@ class Normalizer:
             raise ValueError(f"Normalizer.layout_scale must be 5 positive numbers, got {scale}")
         c = len(self.channels)
         if mean.shape != (c,) or std.shape != (c,):
-            raise ValueError(f"Normalizer phone stats must be ({c},), got {mean.shape}, {std.shape}")
+            raise ValueError(
+                f"Normalizer phone stats must be ({c},), got {mean.shape}, {std.shape}"
+            )
         if not (np.isfinite(mean).all() and np.isfinite(std).all() and (std > 0).all()):
             raise ValueError("Normalizer phone stats must be finite with std > 0")
         object.__setattr__(self, "layout_scale", scale)
@@ -135,7 +136,9 @@ class Normalizer:
         return cls(scale, mean, std, windows.channels, flat_lay.mean(axis=0), lay_std)
 
     # -- torch transforms (float32 tensors on any device) --------------------------------
-    def layouts_to_model(self, layouts: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def layouts_to_model(
+        self, layouts: torch.Tensor, mask: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, T, 5) pixels/metres, (B, T) bool -> x (B, T, 5) normalised, anchor (B, 5).
 
         Hidden frames are transformed too (their values are the targets in training; at
@@ -151,7 +154,12 @@ class Normalizer:
         return (layouts - mean) / std
 
     def prepare(
-        self, layouts: torch.Tensor, mask: torch.Tensor, phone: torch.Tensor, *, absolute: bool = False
+        self,
+        layouts: torch.Tensor,
+        mask: torch.Tensor,
+        phone: torch.Tensor,
+        *,
+        absolute: bool = False,
     ) -> Prepared:
         """Everything a model needs from raw (B, T, 5) layouts, (B, T) mask, (B, T, C) phone.
 

@@ -47,7 +47,19 @@ class SchedulerOutput:
 class DDPMScheduler:
     """Ancestral sampler over every training step (Ho et al. 2020), posterior variance beta~."""
 
-    def __init__(self, num_train_timesteps: int = 1000, *, schedule: str = "cosine", clip_sample: float = 6.0):
+    def __init__(
+        self,
+        num_train_timesteps: int = 1000,
+        *,
+        schedule: str = "cosine",
+        clip_sample: float = 10.0,
+        prediction_type: str = "epsilon",
+    ):
+        if prediction_type not in ("epsilon", "sample"):
+            raise ValueError(
+                f"prediction_type must be 'epsilon' or 'sample', got {prediction_type!r}"
+            )
+        self.prediction_type = prediction_type
         self.num_train_timesteps = num_train_timesteps
         self.schedule = schedule
         self.clip_sample = clip_sample
@@ -69,9 +81,13 @@ class DDPMScheduler:
         return k - 1
 
     def _a_bar(self, k: int, like: torch.Tensor) -> torch.Tensor:
-        return (self.alphas_cumprod[k] if k >= 0 else torch.tensor(1.0, dtype=torch.float64)).to(like)
+        return (self.alphas_cumprod[k] if k >= 0 else torch.tensor(1.0, dtype=torch.float64)).to(
+            like
+        )
 
-    def add_noise(self, x0: torch.Tensor, noise: torch.Tensor, k: torch.Tensor | int) -> torch.Tensor:
+    def add_noise(
+        self, x0: torch.Tensor, noise: torch.Tensor, k: torch.Tensor | int
+    ) -> torch.Tensor:
         """q(y_k | y_0): (B, T, D) with per-window steps k (B,) or one int step."""
         if isinstance(k, int):
             a = self._a_bar(k, x0)
@@ -79,20 +95,31 @@ class DDPMScheduler:
         a = self.alphas_cumprod.to(x0.device)[k].to(x0.dtype).view(-1, *([1] * (x0.ndim - 1)))
         return a.sqrt() * x0 + (1 - a).sqrt() * noise
 
-    def _x0(self, eps: torch.Tensor, k: int, y: torch.Tensor) -> torch.Tensor:
+    def _x0(self, model_output: torch.Tensor, k: int, y: torch.Tensor) -> torch.Tensor:
         a = self._a_bar(k, y)
-        x0 = (y - (1 - a).sqrt() * eps) / a.sqrt()  # y0_hat = (y_k - sqrt(1-a_bar) eps) / sqrt(a_bar)
+        if self.prediction_type == "sample":
+            x0 = model_output  # the network predicts y0 directly
+        else:
+            x0 = (
+                y - (1 - a).sqrt() * model_output
+            ) / a.sqrt()  # y0_hat = (y_k - sqrt(1-a_bar) eps) / sqrt(a_bar)
         return x0.clamp(-self.clip_sample, self.clip_sample) if self.clip_sample else x0
 
     def step(
-        self, model_output: torch.Tensor, timestep: int, sample: torch.Tensor, generator: torch.Generator | None = None
+        self,
+        model_output: torch.Tensor,
+        timestep: int,
+        sample: torch.Tensor,
+        generator: torch.Generator | None = None,
     ) -> SchedulerOutput:
         k = int(timestep)
         a_bar, a_bar_prev = self._a_bar(k, sample), self._a_bar(k - 1, sample)
         beta = self.betas[k].to(sample)
         x0 = self._x0(model_output, k, sample)
         # posterior mean  mu~ = sqrt(a_bar_prev) beta / (1 - a_bar) x0 + sqrt(alpha) (1 - a_bar_prev) / (1 - a_bar) y_k
-        mean = (a_bar_prev.sqrt() * beta / (1 - a_bar)) * x0 + ((1 - beta).sqrt() * (1 - a_bar_prev) / (1 - a_bar)) * sample
+        mean = (a_bar_prev.sqrt() * beta / (1 - a_bar)) * x0 + (
+            (1 - beta).sqrt() * (1 - a_bar_prev) / (1 - a_bar)
+        ) * sample
         if k > 0:
             var = beta * (1 - a_bar_prev) / (1 - a_bar)  # beta~_k
             z = torch.randn(sample.shape, generator=generator, dtype=sample.dtype).to(sample.device)
@@ -103,8 +130,17 @@ class DDPMScheduler:
 class DDIMScheduler(DDPMScheduler):
     """DDIM (Song et al. 2021) with any number of steps; eta = 0 is deterministic."""
 
-    def __init__(self, num_train_timesteps: int = 1000, *, schedule: str = "cosine", eta: float = 0.0, clip_sample: float = 6.0):
-        super().__init__(num_train_timesteps, schedule=schedule, clip_sample=clip_sample)
+    def __init__(
+        self,
+        num_train_timesteps: int = 1000,
+        *,
+        schedule: str = "cosine",
+        eta: float = 0.0,
+        clip_sample: float = 10.0,
+        prediction_type: str = "epsilon",
+    ):
+        super().__init__(num_train_timesteps, schedule=schedule, clip_sample=clip_sample,
+                         prediction_type=prediction_type)  # fmt: skip
         if not 0.0 <= eta <= 1.0:
             raise ValueError(f"DDIM eta must be in [0, 1], got {eta}")
         self.eta = eta
@@ -125,7 +161,11 @@ class DDIMScheduler(DDPMScheduler):
         return self._prev[int(k)]
 
     def step(
-        self, model_output: torch.Tensor, timestep: int, sample: torch.Tensor, generator: torch.Generator | None = None
+        self,
+        model_output: torch.Tensor,
+        timestep: int,
+        sample: torch.Tensor,
+        generator: torch.Generator | None = None,
     ) -> SchedulerOutput:
         k = int(timestep)
         k_prev = self.previous_timestep(k)
@@ -140,7 +180,9 @@ class DDIMScheduler(DDPMScheduler):
         return SchedulerOutput(prev, x0)
 
 
-def apply_conditioning(sample: torch.Tensor, known: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+def apply_conditioning(
+    sample: torch.Tensor, known: torch.Tensor, mask: torch.Tensor
+) -> torch.Tensor:
     """Write the known frames into the sample: (B, T, D) where mask (B, T) is True."""
     return torch.where(mask[..., None], known, sample)
 

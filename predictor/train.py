@@ -27,11 +27,9 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
 import torch
 import torch.distributed as dist
 import torch.nn as nn
-
 from trackfuse.predictor.checkpoint import (
     MODEL_NAMES,
     build_model,
@@ -111,7 +109,9 @@ def _tensors(windows: Windows, device: torch.device) -> dict[str, torch.Tensor]:
     }
 
 
-def _batches(n: int, batch_size: int, gen: torch.Generator, group: torch.Tensor | None) -> list[torch.Tensor]:
+def _batches(
+    n: int, batch_size: int, gen: torch.Generator, group: torch.Tensor | None
+) -> list[torch.Tensor]:
     """Index batches of one epoch; with `group`, whole groups are kept together."""
     if group is None:
         perm = torch.randperm(n, generator=gen)
@@ -131,14 +131,29 @@ def _batches(n: int, batch_size: int, gen: torch.Generator, group: torch.Tensor 
     return out
 
 
-def _model_inputs(model: nn.Module, norm: Normalizer, data: dict, idx: torch.Tensor, mask: torch.Tensor) -> dict:
+def _model_inputs(
+    model: nn.Module, norm: Normalizer, data: dict, idx: torch.Tensor, mask: torch.Tensor
+) -> dict:
     cfg = model.cfg  # type: ignore[attr-defined]
     prep = norm.prepare(data["layouts"][idx], mask, data["phone"][idx], absolute=not cfg.use_visual)
-    return {"x": prep.x, "mask": mask, "phone": prep.phone, "context": prep.context, "group": data["group"][idx]}
+    return {
+        "x": prep.x,
+        "mask": mask,
+        "phone": prep.phone,
+        "context": prep.context,
+        "group": data["group"][idx],
+    }
 
 
 @torch.no_grad()
-def evaluate_loss(model: nn.Module, norm: Normalizer, windows: Windows, *, seed: int = 12345, batch_size: int = 512) -> float:
+def evaluate_loss(
+    model: nn.Module,
+    norm: Normalizer,
+    windows: Windows,
+    *,
+    seed: int = 12345,
+    batch_size: int = 512,
+) -> float:
     """Mean training loss on fixed RMS masks and fixed noise (deterministic), model in eval mode."""
     was_training = model.training
     model.eval()
@@ -216,7 +231,9 @@ def train(
         payload = read_payload(out)
         ts = payload.get("train_state")
         if payload["model"] != name or ts is None:
-            raise ValueError(f"{out}: holds model {payload['model']!r} without a training state for {name!r}")
+            raise ValueError(
+                f"{out}: holds model {payload['model']!r} without a training state for {name!r}"
+            )
         if payload["config"] != model_cfg.to_dict():
             raise ValueError(f"{out}: model config differs from this run; cannot resume")
         norm = Normalizer.from_dict(payload["normalizer"])
@@ -226,11 +243,17 @@ def train(
         gen.set_state(ts["rng"]["generator"])
         torch.set_rng_state(ts["rng"]["torch"])
         best_state = payload["state_dict"]
-        start_epoch, best_val, bad_epochs = int(ts["epoch"]), float(ts["best_val"]), int(ts["bad_epochs"])
+        start_epoch, best_val, bad_epochs = (
+            int(ts["epoch"]),
+            float(ts["best_val"]),
+            int(ts["bad_epochs"]),
+        )
         history = json.loads(ts["history"])
     net: nn.Module = model
     if world > 1:
-        net = nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+        net = nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None
+        )
     data = _tensors(train_windows, device)
     t_start = time.monotonic()
     stopped_early = False
@@ -248,11 +271,15 @@ def train(
         if progress and rank == 0:
             from tqdm import tqdm
 
-            bar = tqdm(batches, desc=f"{name} epoch {epoch + 1}/{cfg.epochs}", leave=False, file=sys.stderr)
+            bar = tqdm(
+                batches, desc=f"{name} epoch {epoch + 1}/{cfg.epochs}", leave=False, file=sys.stderr
+            )
         total, count = 0.0, 0
         for idx in bar:
             mask_all = model.training_mask(len(idx), gen)  # same draws on every rank
-            step_gen = torch.Generator().manual_seed(int(torch.randint(0, 2**62, (1,), generator=gen)))
+            step_gen = torch.Generator().manual_seed(
+                int(torch.randint(0, 2**62, (1,), generator=gen))
+            )
             part = slice(rank, None, world)  # this rank's share of the global batch
             idx_r, mask_r = idx[part].to(device), mask_all[part].to(device)
             if len(idx_r) == 0:
@@ -298,7 +325,9 @@ def train(
         dist.barrier()
     model.load_state_dict(best_state)
     model.eval()
-    return TrainResult(best_val, epoch - start_epoch if history else 0, stopped_early, history, out, model)
+    return TrainResult(
+        best_val, epoch - start_epoch if history else 0, stopped_early, history, out, model
+    )
 
 
 # ----------------------------------------------------------------------------- command line
@@ -325,21 +354,37 @@ def parse_overrides(items: Sequence[str]) -> dict:
 
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default="ltrajdiff", choices=MODEL_NAMES, help="model to train")
-    p.add_argument("--data", required=True, nargs="+", help="sequence folder(s) (simulate-corpus or converted Vi-Fi)")
-    p.add_argument("--val-data", nargs="+", default=None, help="validation folders (default: hold out scenes of --data)")
+    p.add_argument(
+        "--data",
+        required=True,
+        nargs="+",
+        help="sequence folder(s) (simulate-corpus or converted Vi-Fi)",
+    )
+    p.add_argument(
+        "--val-data",
+        nargs="+",
+        default=None,
+        help="validation folders (default: hold out scenes of --data)",
+    )
     p.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--patience", type=int, default=5, help="epochs without improvement before stopping")
+    p.add_argument(
+        "--patience", type=int, default=5, help="epochs without improvement before stopping"
+    )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-minutes", type=float, default=0.0, help="stop after the epoch passing this budget")
+    p.add_argument(
+        "--max-minutes", type=float, default=0.0, help="stop after the epoch passing this budget"
+    )
     p.add_argument("--device", default="cpu", help="cpu or cuda[:i]")
     p.add_argument("--resume", action="store_true", help="continue the run stored in --out")
     p.add_argument("--window", type=int, default=50, help="window length T (frames)")
     p.add_argument("--stride", type=int, default=10, help="frames between window starts")
     p.add_argument("--frame-rate", type=float, default=10.0, help="model frame rate (Hz)")
-    p.add_argument("--channels", default="all", help="phone channels: all, imu, wifi, or a comma list")
+    p.add_argument(
+        "--channels", default="all", help="phone channels: all, imu, wifi, or a comma list"
+    )
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="model config fields, e.g. d_model=32 use_lem=false")  # fmt: skip
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: leave the default)")
@@ -394,7 +439,9 @@ def run_from_args(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m trackfuse.predictor.train", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m trackfuse.predictor.train", description=__doc__.splitlines()[0]
+    )
     add_train_arguments(parser)
     return run_from_args(parser.parse_args(argv))
 

@@ -58,10 +58,14 @@ class WindowConfig:
     def __post_init__(self) -> None:
         _check_bounds(self)
         if self.stride > self.length:
-            raise ValueError(f"WindowConfig.stride ({self.stride}) must be <= length ({self.length})")
+            raise ValueError(
+                f"WindowConfig.stride ({self.stride}) must be <= length ({self.length})"
+            )
         unknown = [c for c in self.channels if c not in PHONE_CHANNELS]
         if unknown:
-            raise ValueError(f"WindowConfig.channels: unknown channels {unknown}; known: {PHONE_CHANNELS}")
+            raise ValueError(
+                f"WindowConfig.channels: unknown channels {unknown}; known: {PHONE_CHANNELS}"
+            )
         if len(set(self.channels)) != len(self.channels):
             raise ValueError(f"WindowConfig.channels has duplicates: {self.channels}")
         object.__setattr__(self, "channels", tuple(self.channels))
@@ -119,13 +123,23 @@ class Windows:
             )
         for name in ("camera", "times"):
             if np.shape(getattr(self, name)) != (n, t):
-                raise ValueError(f"Windows.{name} must be ({n}, {t}), got {np.shape(getattr(self, name))}")
+                raise ValueError(
+                    f"Windows.{name} must be ({n}, {t}), got {np.shape(getattr(self, name))}"
+                )
         for name in ("scene", "person", "start"):
             if np.shape(getattr(self, name)) != (n,):
-                raise ValueError(f"Windows.{name} must be ({n},), got {np.shape(getattr(self, name))}")
+                raise ValueError(
+                    f"Windows.{name} must be ({n},), got {np.shape(getattr(self, name))}"
+                )
         if n and not np.isfinite(lay).all():
-            raise ValueError("Windows.layouts must be finite (windows need a gt box on every frame)")
-        size = np.full((n, 2), np.nan) if self.image_size is None else np.asarray(self.image_size, float)
+            raise ValueError(
+                "Windows.layouts must be finite (windows need a gt box on every frame)"
+            )
+        size = (
+            np.full((n, 2), np.nan)
+            if self.image_size is None
+            else np.asarray(self.image_size, float)
+        )
         if size.shape != (n, 2):
             raise ValueError(f"Windows.image_size must be ({n}, 2), got {size.shape}")
         object.__setattr__(self, "layouts", lay)
@@ -429,7 +443,11 @@ def split_by_scene(windows: Windows, val_fraction: float, seed: int) -> tuple[Wi
 
 
 def _synthetic_people(
-    n_people: int, frames: int, seed: int, image_size: tuple[float, float], frame_rate_hz: float = 10.0
+    n_people: int,
+    frames: int,
+    seed: int,
+    image_size: tuple[float, float],
+    frame_rate_hz: float = 10.0,
 ) -> list[dict]:
     """Toy people: walk on a ground plane in front of a pinhole camera with smooth random
     headings; the phone reports a noisy ground velocity in acc_x/acc_y (m/s), gravity, a unit

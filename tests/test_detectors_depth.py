@@ -24,12 +24,14 @@ CX, CY = 640.0, 360.0
 W, H = 1280, 720
 
 
-def _project_people(xy: np.ndarray, cam_height: float, pitch_deg: float, height=1.7):
+def _project_people(xy: np.ndarray, cam_height: float, pitch_deg: float, height=1.7, radius=0.0):
     """World people (N, 2) ground metres (camera at the origin looking along +x) ->
     boxes (N, 4) xyxy and the camera-frame z of each person's centre (N,).
 
-    World: z up. Camera axes in world coordinates, written out from the rotation: forward
-    (cos p, 0, -sin p), right (0, -1, 0), down (-sin p, 0, -cos p).
+    A person is a vertical cylinder (a line when radius is 0); its box is the extent of the
+    projected bottom and top circles. World: z up. Camera axes in world coordinates,
+    written out from the rotation: forward (cos p, 0, -sin p), right (0, -1, 0), down
+    (-sin p, 0, -cos p).
     """
     p = np.deg2rad(pitch_deg)
     fwd = np.array([np.cos(p), 0.0, -np.sin(p)])
@@ -37,20 +39,25 @@ def _project_people(xy: np.ndarray, cam_height: float, pitch_deg: float, height=
     down = np.array([-np.sin(p), 0.0, -np.cos(p)])
     centre_cam = np.array([0.0, 0.0, cam_height])
 
-    def to_image(points):  # (N, 3) world -> u, v, z
+    def to_image(points):  # (..., 3) world -> u, v, z
         rel = points - centre_cam
         x, y, z = rel @ right, rel @ down, rel @ fwd
         return CX + FX * x / z, CY + FY * y / z, z
 
-    n = len(xy)
-    feet = np.column_stack([xy, np.zeros(n)])
-    head = np.column_stack([xy, np.full(n, height)])
+    ang = np.linspace(0.0, 2 * np.pi, 64, endpoint=False)
+    ring = radius * np.stack([np.cos(ang), np.sin(ang)], axis=1)  # (R, 2)
+    circle = xy[:, None, :] + ring[None]  # (N, R, 2)
+    n, r = circle.shape[:2]
+    feet = np.concatenate([circle, np.zeros((n, r, 1))], axis=2)
+    head = np.concatenate([circle, np.full((n, r, 1), height)], axis=2)
+    u, v, _ = to_image(np.concatenate([feet, head], axis=1))  # (N, 2R)
     mid = np.column_stack([xy, np.full(n, height / 2)])
-    u_mid, v_feet, _ = to_image(feet)
-    _, v_head, _ = to_image(head)
-    _, _, z_mid = to_image(mid)
-    half_w = 0.2 * (v_feet - v_head)
-    boxes = np.column_stack([u_mid - half_w, v_head, u_mid + half_w, v_feet])
+    u_mid, _, z_mid = to_image(mid)
+    if radius == 0.0:  # a line: give the box a width
+        half_w = 0.2 * (v.max(axis=1) - v.min(axis=1))
+        boxes = np.column_stack([u_mid - half_w, v.min(axis=1), u_mid + half_w, v.max(axis=1)])
+    else:
+        boxes = np.column_stack([u.min(axis=1), v.min(axis=1), u.max(axis=1), v.max(axis=1)])
     return boxes, z_mid
 
 
@@ -61,11 +68,11 @@ PEOPLE = np.array([[4.0, 0.0], [8.0, 2.0], [15.0, -3.0], [25.0, 5.0], [6.0, -2.5
 def test_ground_plane_is_exact_for_standing_people(pitch_deg):
     boxes, z_true = _project_people(PEOPLE, 3.0, pitch_deg)
     cam = CameraModel(FX, FY, CX, CY, height_m=3.0, pitch_deg=pitch_deg)
-    est = GroundPlaneDepth(cam).estimate(boxes, 1)
+    est = GroundPlaneDepth(cam, body_radius_m=0.0).estimate(boxes, 1)
     if pitch_deg == 0.0:  # feet above the horizon row never meet the ground: all below here
         assert np.isfinite(est).all()
     np.testing.assert_allclose(est, z_true, rtol=1e-9)
-    feet = GroundPlaneDepth(cam, target_height_m=0.0).estimate(boxes, 1)
+    feet = GroundPlaneDepth(cam, target_height_m=0.0, body_radius_m=0.0).estimate(boxes, 1)
     np.testing.assert_allclose(feet - est, 0.85 * np.sin(np.deg2rad(pitch_deg)), atol=1e-9)
 
 
@@ -82,7 +89,8 @@ def test_ground_plane_rejects_horizon_and_cut_boxes():
     est = GroundPlaneDepth(cam, image_height=H).estimate(boxes, 1)
     assert np.isnan(est).all()
     # The height prior fills in what the ground plane cannot tell.
-    chain = ChainedDepth([GroundPlaneDepth(cam, image_height=H), HeightPriorDepth(cam)])
+    line = HeightPriorDepth(cam, body_radius_m=0.0)
+    chain = ChainedDepth([GroundPlaneDepth(cam, image_height=H), line])
     np.testing.assert_allclose(chain.estimate(boxes, 1), FY * 1.7 / (boxes[:, 3] - boxes[:, 1]))
     with pytest.raises(ValueError, match="height_m"):
         GroundPlaneDepth(CameraModel(FX, FY, CX, CY))
@@ -92,8 +100,9 @@ def test_ground_plane_rejects_horizon_and_cut_boxes():
 def test_height_prior_with_pitch_is_exact_for_the_prior_height(pitch_deg):
     boxes, z_true = _project_people(PEOPLE, 4.0, pitch_deg)
     cam = CameraModel(FX, FY, CX, CY, pitch_deg=pitch_deg)
-    np.testing.assert_allclose(HeightPriorDepth(cam).estimate(boxes, 1), z_true, rtol=1e-9)
-    plain = HeightPriorDepth(cam, use_pitch=False).estimate(boxes, 1)
+    line = HeightPriorDepth(cam, body_radius_m=0.0)
+    np.testing.assert_allclose(line.estimate(boxes, 1), z_true, rtol=1e-9)
+    plain = HeightPriorDepth(cam, use_pitch=False, body_radius_m=0.0).estimate(boxes, 1)
     np.testing.assert_allclose(plain, FY * 1.7 / (boxes[:, 3] - boxes[:, 1]))
     rel = np.abs(plain - z_true) / z_true
     if pitch_deg == 0.0:
@@ -102,13 +111,30 @@ def test_height_prior_with_pitch_is_exact_for_the_prior_height(pitch_deg):
         assert rel.max() > 0.005
     # A person 10% taller than the prior reads about 10% nearer.
     tall, z_tall = _project_people(PEOPLE, 4.0, pitch_deg, height=1.87)
-    ratio = HeightPriorDepth(cam).estimate(tall, 1) / z_tall
+    ratio = line.estimate(tall, 1) / z_tall
     np.testing.assert_allclose(ratio, 1 / 1.1, rtol=0.02)
+
+
+@pytest.mark.parametrize("pitch_deg", [0.0, 15.0])
+def test_body_radius_models_cylinder_boxes(pitch_deg):
+    # Boxes of 0.2 m-radius cylinders: the box bottom is the nearest foot, the top the far
+    # edge of the head, so a line model reads them too near; the cylinder model does not.
+    boxes, z_true = _project_people(PEOPLE, 3.5, pitch_deg, radius=0.2)
+    ground = CameraModel(FX, FY, CX, CY, height_m=3.5, pitch_deg=pitch_deg)
+    for est_cyl, est_line, tol in [
+        (GroundPlaneDepth(ground), GroundPlaneDepth(ground, body_radius_m=0.0), 0.005),
+        (HeightPriorDepth(ground), HeightPriorDepth(ground, body_radius_m=0.0), 0.02),
+    ]:
+        rel_cyl = np.abs(est_cyl.estimate(boxes, 1) / z_true - 1.0)
+        rel_line = np.abs(est_line.estimate(boxes, 1) / z_true - 1.0)
+        assert rel_cyl.max() < tol, (type(est_cyl).__name__, rel_cyl)
+        assert np.median(rel_cyl) < np.median(rel_line)
 
 
 def test_height_prior_small_boxes_are_nan():
     cam = CameraModel(FX, FY, CX, CY)
-    est = HeightPriorDepth(cam, min_height_px=4.0).estimate([[0, 0, 1, 2], [0, 0, 5, 40]], 1)
+    prior = HeightPriorDepth(cam, min_height_px=4.0, body_radius_m=0.0)
+    est = prior.estimate([[0, 0, 1, 2], [0, 0, 5, 40]], 1)
     assert np.isnan(est[0]) and est[1] == pytest.approx(FY * 1.7 / 40)
     with pytest.raises(ValueError, match="shape"):
         HeightPriorDepth(cam).estimate(np.zeros((2, 3)), 1)
@@ -167,7 +193,7 @@ class _Fixed:
 
 def test_with_depth_keeps_known_depth_unless_overwrite():
     cam = CameraModel(FX, FY, CX, CY)
-    prior = HeightPriorDepth(cam)
+    prior = HeightPriorDepth(cam, body_radius_m=0.0)
     out = WithDepth(_Fixed(), prior).detect(None, 1)
     np.testing.assert_allclose(out.depth, [5.0, FY * 1.7 / 80])
     over = WithDepth(_Fixed(), prior, overwrite=True).detect(None, 1)

@@ -173,3 +173,64 @@ def test_process_scale_maps_boxes_back():
     det = MOG2Detector(warmup_frames=20, process_scale=0.5, min_area_px=100.0)
     recall, precision = _recall_precision(det, frames, gts, start=20)
     assert recall >= 0.8 and precision >= 0.8
+
+
+def test_head_cut_at_the_neck_is_reattached():
+    rng = np.random.default_rng(7)
+    bg = _background(rng)
+    det = MOG2Detector(warmup_frames=5)
+    det_plain = MOG2Detector(warmup_frames=5, head_gap_fraction=0.0)
+    for k in range(1, 11):
+        img = bg.copy()
+        x = 60 + 4 * k
+        if k > 5:
+            img[70:82, x + 6 : x + 16] = (20, 200, 20)  # head, 12 px
+            img[94:150, x : x + 22] = (20, 20, 230)  # body, 12 px below the head (more
+            # than the closing bridges)
+        frame = np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8)
+        out, plain = det.detect(frame, k), det_plain.detect(frame, k)
+    assert len(out) == 1
+    np.testing.assert_allclose(out.boxes[0, [1, 3]], [70, 150], atol=1)  # head to feet
+    assert plain.boxes[:, 1].min() >= 94 - 1  # without it: the body only (the head is small)
+
+
+def test_people_touching_below_the_shoulders_are_split_at_the_heads():
+    rng = np.random.default_rng(8)
+    bg = _background(rng)
+    det = MOG2Detector(warmup_frames=5, box_aspect=None)
+    for k in range(1, 11):
+        img = bg.copy()
+        x = 50 + 4 * k
+        if k > 5:  # two bodies 16 px wide touching (blob 32 x 70: too narrow for the
+            # width rule), heads 6 px wide, 10 px apart
+            for dx, colour in ((0, (20, 20, 230)), (16, (230, 40, 20))):
+                img[60:70, x + dx + 5 : x + dx + 11] = colour
+                img[70:130, x + dx : x + dx + 16] = colour
+        frame = np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8)
+        out = det.detect(frame, k)
+    gt = np.array([[x, 60, x + 16, 130], [x + 16, 60, x + 32, 130]], dtype=np.float64)
+    assert len(out) == 2
+    assert (iou_matrix(gt, out.boxes).max(axis=1) >= 0.7).all()
+
+
+def test_ghost_of_a_person_who_stood_through_the_warmup_is_suppressed():
+    rng = np.random.default_rng(9)
+    bg = _background(rng)
+    frames = []
+    for k in range(1, 41):
+        img = bg.copy()
+        x = 40 if k <= 30 else 40 + 8 * (k - 30)  # stands for 30 frames, then walks off
+        _draw_person(img, x, 70, 20, 60, (20, 20, 230))
+        frames.append(np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8))
+    start = np.array([[40.0, 70.0, 60.0, 130.0]])
+    for suppress in (True, False):
+        det = MOG2Detector(warmup_frames=20, suppress_ghosts=suppress)
+        for k, f in enumerate(frames, start=1):
+            out = det.detect(f, k)
+        at_start = iou_matrix(start, out.boxes).max(initial=0.0)
+        walker = np.array([[120.0, 70.0, 140.0, 130.0]])
+        assert iou_matrix(walker, out.boxes).max(initial=0.0) >= 0.5  # the person is found
+        if suppress:
+            assert at_start < 0.3  # no ghost where the person stood
+        else:
+            assert at_start >= 0.5  # the ghost is there without suppression

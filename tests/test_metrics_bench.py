@@ -59,3 +59,49 @@ def test_peer_worker_tracks_a_walking_box():
     assert len(ms) == n and (ms >= 0).all()
     assert len(np.unique(i)) == 1 and len(f) >= n - 2  # one id, confirmed after a frame or two
     np.testing.assert_allclose(b, tlwh[f - 1], atol=1.0)
+
+
+def test_markdown_reports_failures_and_ratios():
+    res = {
+        "environment": {"machine": "x", "date": "d"},
+        "peers_skipped": None,
+        "public_scores": "div100",
+        "trackers": ["trackfuse", "bytetrack"],
+        "accuracy": {
+            "MOT15-FRCNN": {
+                "trackfuse": {"combined": None, "errors": {"KITTI-13": "boom"}},
+                "bytetrack": {
+                    "combined": dict(
+                        HOTA=0.366, DetA=0.379, AssA=0.357, MOTA=0.32, IDF1=0.472, IDSW=537
+                    ),
+                },  # fmt: skip
+            }
+        },
+        "speed": [
+            {
+                "boxes_per_frame": 5.8,
+                "trackfuse_median_ms": 0.1,
+                "bytetrack_median_ms": 0.2,
+                "trackfuse_over_bytetrack": 0.5,
+            },
+            {"boxes_per_frame": 45.0, "trackfuse_median_ms": None, "bytetrack_median_ms": 1.0},
+        ],  # fmt: skip
+    }
+    md = bench.to_markdown(res)
+    assert "failed on KITTI-13" in md
+    assert "| MOT15-FRCNN | bytetrack | 36.6 | 37.9 | 35.7 | 32.0 | 47.2 | 537 |" in md
+    assert "| 5.8 | 0.100 | 0.200 | 0.50 |" in md
+    assert "| 45.0 | failed | 1.000 | - |" in md
+
+
+@pytest.mark.slow
+def test_bench_quick_end_to_end(shared_data, tmp_path):
+    rc = bench.main(["--out", str(tmp_path), "--quick", "--no-peers", "--repeats", "1"])
+    assert rc == 0
+    import json
+
+    res = json.loads((tmp_path / "bench.json").read_text())
+    assert set(res["accuracy"]) == {"MOT15-public", "MOT15-FRCNN"}
+    assert 0 < res["accuracy"]["MOT15-FRCNN"]["trackfuse"]["combined"]["HOTA"] < 1
+    assert res["speed"][0]["trackfuse_median_ms"] > 0
+    assert (tmp_path / "bench.md").read_text().startswith("# trackfuse benchmark")

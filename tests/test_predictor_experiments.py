@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from trackfuse.predictor.experiments import fixed_masks
 
 from trackfuse.cli import main as cli_main
-from trackfuse.predictor.experiments import fixed_masks
 
 
 def test_fixed_masks() -> None:
@@ -23,7 +23,17 @@ def test_quick_protocol_writes_every_table_and_caches(tmp_path, capsys) -> None:
     args = ["experiments", "predictor", "--out", str(out), "--quick", "--synthetic", "--quiet"]
     assert cli_main(args) == 0
     s = json.loads((out / "predictor.json").read_text())
-    assert set(s["table1"]) == {"linear", "lstm", "xtranslator", "transformer", "unet", "mid", "hivt", "ltrajdiff"}
+    assert set(s["table1"]) == {
+        "linear",
+        "kalman",
+        "lstm",
+        "xtranslator",
+        "transformer",
+        "unet",
+        "mid",
+        "hivt",
+        "ltrajdiff",
+    }
     assert set(s["table3"]) == {"w/o RMS", "w/o MFM", "w/o TAM", "w/o LEM", "full"}
     assert set(s["table4"]) == {"w/o mobile", "w/o visual", "full"}
     assert set(s["sampler"]) == {"DDPM 100", "DDIM 5", "DDIM 10", "DDIM 20", "DDIM 50"}

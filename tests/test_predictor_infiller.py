@@ -5,13 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
-from trackfuse.infill import InfillBatch, Infiller
-from trackfuse.predictor.baselines import LinearInfiller
 from trackfuse.predictor.checkpoint import load_checkpoint
 from trackfuse.predictor.infiller import LTrajDiffInfiller, PredictorInfiller
 from trackfuse.predictor.train import TrainConfig, train
 from trackfuse.predictor.windows import synthetic_windows
+
+from trackfuse.infill import InfillBatch, Infiller
 
 TINY = {"d_model": 16, "d_ff": 32, "n_heads": 2, "n_enc_layers": 1, "n_dec_layers": 1,
         "diffusion_steps": 50}  # fmt: skip
@@ -33,7 +32,15 @@ def checkpoints(tmp_path_factory, windows):
     for name in MODELS:
         ov = TINY if name in ("ltrajdiff", "mid") else TINY_BASE
         out[name] = d / f"{name}.pt"
-        train(name, tr, va, model_overrides=ov, cfg=TrainConfig(epochs=1, batch_size=16), out=out[name], progress=False)
+        train(
+            name,
+            tr,
+            va,
+            model_overrides=ov,
+            cfg=TrainConfig(epochs=1, batch_size=16),
+            out=out[name],
+            progress=False,
+        )
     out["novisual"] = d / "novisual.pt"
     train("ltrajdiff", tr, va, model_overrides={**TINY, "use_visual": False}, cfg=TrainConfig(epochs=1, batch_size=16),
           out=out["novisual"], progress=False)  # fmt: skip
@@ -66,7 +73,9 @@ def test_every_model_fills_through_the_infiller_interface(name, checkpoints, win
 
 def test_samples_give_mean_and_spread(checkpoints, windows) -> None:
     m = _gap_mask(len(windows))
-    res = PredictorInfiller(checkpoints["ltrajdiff"], steps=5, samples=4, eta=1.0).fill(_batch(windows, m))
+    res = PredictorInfiller(checkpoints["ltrajdiff"], steps=5, samples=4, eta=1.0).fill(
+        _batch(windows, m)
+    )
     assert res.spread is not None and res.spread.shape == windows.layouts.shape
     assert np.all(res.spread[m] == 0)
     assert (res.spread[~m] > 0).mean() > 0.8  # (an untrained model clips some samples alike)
@@ -92,7 +101,9 @@ def test_edge_cases(checkpoints, windows) -> None:
     # a seen box with unknown depth keeps its box, gets a predicted depth
     lay = windows.layouts.copy()
     lay[:, 3, 4] = np.nan
-    res = filler.fill(InfillBatch(lay, _gap_mask(n), windows.times, np.ones((n, 50), bool), windows.phone))
+    res = filler.fill(
+        InfillBatch(lay, _gap_mask(n), windows.times, np.ones((n, 50), bool), windows.phone)
+    )
     np.testing.assert_array_equal(res.layouts[:, 3, :4], windows.layouts[:, 3, :4])
     assert np.isfinite(res.layouts[:, 3, 4]).all()
     with pytest.raises(ValueError, match="not an LTrajDiff checkpoint"):
@@ -103,7 +114,9 @@ def test_short_long_padded_and_wrong_inputs(checkpoints, windows) -> None:
     filler = PredictorInfiller(checkpoints["ltrajdiff"], steps=5)
     w = windows
     m = _gap_mask(len(w))[:, :30]
-    short = filler.fill(InfillBatch(w.layouts[:, :30], m, w.times[:, :30], np.ones_like(m), w.phone[:, :30]))
+    short = filler.fill(
+        InfillBatch(w.layouts[:, :30], m, w.times[:, :30], np.ones_like(m), w.phone[:, :30])
+    )
     assert short.layouts.shape == (len(w), 30, 5) and np.isfinite(short.layouts).all()
     valid = np.ones((len(w), 50), bool)
     valid[:, 45:] = False  # padding frames come back NaN
@@ -112,9 +125,13 @@ def test_short_long_padded_and_wrong_inputs(checkpoints, windows) -> None:
     long = np.concatenate([w.layouts, w.layouts], axis=1)
     t_long = np.concatenate([w.times, w.times + 5], axis=1)
     with pytest.raises(ValueError, match="longer than the model's 50"):
-        filler.fill(InfillBatch(long, np.ones(long.shape[:2], bool), t_long, np.ones(long.shape[:2], bool)))
+        filler.fill(
+            InfillBatch(long, np.ones(long.shape[:2], bool), t_long, np.ones(long.shape[:2], bool))
+        )
     with pytest.raises(ValueError, match="30 Hz but the checkpoint's model runs at 10 Hz"):
-        filler.fill(InfillBatch(w.layouts, _gap_mask(len(w)), w.times / 3, np.ones((len(w), 50), bool)))
+        filler.fill(
+            InfillBatch(w.layouts, _gap_mask(len(w)), w.times / 3, np.ones((len(w), 50), bool))
+        )
     with pytest.raises(ValueError, match="trained on 22"):
         filler.fill(InfillBatch(w.layouts, _gap_mask(len(w)), w.times, valid, w.phone[:, :, :7]))
 
@@ -125,26 +142,21 @@ def test_checkpoint_of_another_channel_set(tmp_path) -> None:
     tr = synthetic_windows(3, seed=1, frames=60, channels=IMU_CHANNELS)
     va = synthetic_windows(2, seed=2, frames=60, channels=IMU_CHANNELS)
     out = tmp_path / "imu.pt"
-    train("ltrajdiff", tr, va, model_overrides=TINY, cfg=TrainConfig(epochs=1, batch_size=16), out=out, progress=False)
+    train(
+        "ltrajdiff",
+        tr,
+        va,
+        model_overrides=TINY,
+        cfg=TrainConfig(epochs=1, batch_size=16),
+        out=out,
+        progress=False,
+    )
     filler = PredictorInfiller(out, steps=3)
     full = synthetic_windows(2, seed=4, frames=60)  # all 22 channels: narrowed to the 19 IMU ones
     m = _gap_mask(len(full))
     res = filler.fill(_batch(full, m))
-    narrowed = filler.fill(InfillBatch(full.layouts, m, full.times, np.ones_like(m), full.phone[:, :, :19]))
+    narrowed = filler.fill(
+        InfillBatch(full.layouts, m, full.times, np.ones_like(m), full.phone[:, :, :19])
+    )
     np.testing.assert_allclose(res.layouts, narrowed.layouts)
     assert load_checkpoint(out).normalizer.channels == IMU_CHANNELS
-
-
-def test_linear_infiller_is_exact_on_straight_lines() -> None:
-    t = np.arange(50) * 0.1
-    lay = np.stack([100 + 30 * t, 200 - 10 * t, 40 + t, 100 + 2 * t, 8 - 0.1 * t], axis=1)[None]
-    m = np.zeros((1, 50), bool)
-    m[0, [5, 6, 20, 40, 41]] = True
-    res = LinearInfiller().fill(InfillBatch(lay, m, t[None], np.ones_like(m)))
-    np.testing.assert_allclose(res.layouts, lay, atol=1e-9)  # interpolation and extrapolation
-    one = np.zeros((1, 50), bool)
-    one[0, 10] = True
-    np.testing.assert_allclose(LinearInfiller().fill(InfillBatch(lay, one, t[None], np.ones_like(one))).layouts[0],
-                               np.repeat(lay[0, 10:11], 50, axis=0))  # fmt: skip
-    none = LinearInfiller().fill(InfillBatch(lay, np.zeros((1, 50), bool), t[None], np.ones((1, 50), bool)))
-    assert np.isnan(none.layouts).all()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import pytest
 import torch
-
 from trackfuse.predictor.model import (
     LEM,
     LTrajDiff,
@@ -142,7 +141,9 @@ def test_ddpm_with_an_oracle_and_fixed_expected_sum() -> None:
     sample = torch.ones(1, 4, 5)
     out = s.step(torch.zeros_like(sample), 50, sample, generator=torch.Generator().manual_seed(0))
     a = s.alphas_cumprod[50]
-    torch.testing.assert_close(out.pred_original_sample, torch.full_like(sample, float(1 / a.sqrt())))
+    torch.testing.assert_close(
+        out.pred_original_sample, torch.full_like(sample, float(1 / a.sqrt()))
+    )
     with pytest.raises(ValueError, match="use DDIMScheduler"):
         s.set_timesteps(10)
 
@@ -158,7 +159,9 @@ def test_inpainting_write_back_keeps_seen_frames() -> None:
     y = sample_loop(zero, s, known.shape, known=known, mask=mask, generator=gen)
     torch.testing.assert_close(y[mask], known[mask])
     assert not torch.allclose(y[~mask], known[~mask])
-    torch.testing.assert_close(apply_conditioning(torch.zeros_like(known), known, mask)[mask], known[mask])
+    torch.testing.assert_close(
+        apply_conditioning(torch.zeros_like(known), known, mask)[mask], known[mask]
+    )
 
 
 def test_ddim_eta_is_stochastic_and_seeded() -> None:

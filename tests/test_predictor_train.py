@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
-from trackfuse.cli import main as cli_main
 from trackfuse.predictor.checkpoint import load_checkpoint, read_payload, save_checkpoint
 from trackfuse.predictor.train import TrainConfig, evaluate_loss, parse_overrides, train
 from trackfuse.predictor.windows import synthetic_windows, write_synthetic_sequence
+
+from trackfuse.cli import main as cli_main
 
 TINY = {"d_model": 16, "d_ff": 32, "n_heads": 2, "n_enc_layers": 1, "n_dec_layers": 1,
         "diffusion_steps": 50}  # fmt: skip
@@ -49,7 +49,9 @@ def test_resume_continues_exactly(data, tmp_path) -> None:
     split = tmp_path / "b.pt"
     train("unet", tr, va, model_overrides=TINY_BASE, cfg=TrainConfig(epochs=1, batch_size=16, patience=10, seed=5),
           out=split, progress=False)  # fmt: skip
-    train("unet", tr, va, model_overrides=TINY_BASE, cfg=cfg3, out=split, resume=True, progress=False)
+    train(
+        "unet", tr, va, model_overrides=TINY_BASE, cfg=cfg3, out=split, resume=True, progress=False
+    )
     a, b = read_payload(straight), read_payload(split)
     assert _states_equal(a["train_state"]["model"], b["train_state"]["model"])
     assert _states_equal(a["state_dict"], b["state_dict"])
@@ -72,8 +74,18 @@ def test_seeded_runs_are_identical(data, tmp_path) -> None:
     tr, va = data
     cfg = TrainConfig(epochs=1, batch_size=16, seed=3)
     for name in ("a", "b"):
-        train("mid", tr, va, model_overrides=TINY, cfg=cfg, out=tmp_path / f"{name}.pt", progress=False)
-    assert _states_equal(read_payload(tmp_path / "a.pt")["state_dict"], read_payload(tmp_path / "b.pt")["state_dict"])
+        train(
+            "mid",
+            tr,
+            va,
+            model_overrides=TINY,
+            cfg=cfg,
+            out=tmp_path / f"{name}.pt",
+            progress=False,
+        )
+    assert _states_equal(
+        read_payload(tmp_path / "a.pt")["state_dict"], read_payload(tmp_path / "b.pt")["state_dict"]
+    )
 
 
 def test_bad_checkpoints_fail_clearly(data, tmp_path) -> None:
@@ -92,7 +104,11 @@ def test_bad_checkpoints_fail_clearly(data, tmp_path) -> None:
         load_checkpoint(shape)
     chans = tmp_path / "channels.pt"
     norm = dict(p["normalizer"])
-    norm.update(channels=norm["channels"][:19], phone_mean=norm["phone_mean"][:19], phone_std=norm["phone_std"][:19])
+    norm.update(
+        channels=norm["channels"][:19],
+        phone_mean=norm["phone_mean"][:19],
+        phone_std=norm["phone_std"][:19],
+    )
     torch.save({**p, "normalizer": norm}, chans)
     with pytest.raises(ValueError, match="19 channels, model expects 22"):
         load_checkpoint(chans)
@@ -117,7 +133,9 @@ def test_save_checkpoint_is_atomic_on_failure(data, tmp_path, monkeypatch) -> No
 
     monkeypatch.setattr(torch, "save", boom)
     with pytest.raises(OSError, match="disk full"):
-        save_checkpoint(out, name=ck.name, model=ck.model, normalizer=ck.normalizer, window=ck.window)
+        save_checkpoint(
+            out, name=ck.name, model=ck.model, normalizer=ck.normalizer, window=ck.window
+        )
     assert out.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["m.pt"]
 
@@ -138,7 +156,11 @@ def test_cli_train_on_sequence_folders(tmp_path, capsys) -> None:
             "--set", "d_model=16", "d_ff=32", "n_heads=2", "n_layers=1"]  # fmt: skip
     assert cli_main(args) == 0
     ck = load_checkpoint(out)
-    assert ck.name == "hivt" and ck.normalizer.channels[0] == "acc_x" and len(ck.normalizer.channels) == 19
+    assert (
+        ck.name == "hivt"
+        and ck.normalizer.channels[0] == "acc_x"
+        and len(ck.normalizer.channels) == 19
+    )
     assert cli_main([*args[:-4], "--set", "nonsense=1"]) == 1  # clear error, exit code 1
     assert "no settings ['nonsense']" in capsys.readouterr().err
     assert cli_main(["train", "--data", str(tmp_path / "nowhere"), "--out", str(out)]) == 1

@@ -240,3 +240,7 @@ def test_corpus_splits_have_disjoint_seeds(tmp_path):
     before = (folders[0] / "gt" / "gt.txt").stat().st_mtime_ns
     simulate_corpus(tmp_path, "test", 1, frames=5, presets=["crowd"], progress=False)  # resumes
     assert (folders[0] / "gt" / "gt.txt").stat().st_mtime_ns == before
+    simulate_corpus(
+        tmp_path, "test", 1, frames=8, presets=["crowd"], progress=False
+    )  # other frames
+    assert ds.Sequence.open(folders[0]).info.seq_length == 8

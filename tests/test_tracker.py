@@ -62,7 +62,7 @@ def test_birth_match_and_ids_owned_by_the_instance() -> None:
 
 
 def test_tentative_birth_is_confirmed_by_a_second_hit_and_kept_from_its_first_frame() -> None:
-    trk = make()
+    trk = make(min_hits=2)  # confirmed at the second observation
     trk.update(dets((walker(0), 0.9)))
     out = trk.update(dets((walker(1), 0.9), (box(500), 0.9)))
     assert out.ids.tolist() == [1]  # birth of a tentative track: not output yet
@@ -123,7 +123,7 @@ def test_occlusion_and_recovery_with_the_same_id_then_gap_filled() -> None:
 
 
 def test_death_after_the_buffer_gives_a_new_id() -> None:
-    trk = make(track_buffer_s=1.0)
+    trk = make(track_buffer_s=1.0, min_hits=2)
     for k in range(5):
         trk.update(dets((walker(k), 0.9)))
     for _ in range(11):  # 1.1 s without a detection: past the buffer, removed

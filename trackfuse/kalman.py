@@ -8,11 +8,19 @@ Time is in seconds and may be irregular: the transition uses each track's ``dt``
 process noise grows linearly with ``dt`` (a continuous white-noise model), so a track that is
 predicted over one second accumulates the same uncertainty at 7 fps as at 30 fps.
 
+Two forms of the same filter:
+- full: covariance (N, 8, 8), general matrix algebra (`initiate`, `predict`, `update`,
+  `project`, `mahalanobis_sq`), also used by the batched smoother (`filter_sequences`,
+  `rts_smooth`) behind the KalmanInfiller;
+- factored: covariance (N, 3, 4), exact for this model (see the section below); the tracker's
+  per-frame path (`initiate_factored`, `predict_factored`, `update_factored`).
+
 Noise levels are fractions of the box size (``[w, h, w, h]`` of the current state), as in
 deep_sort: a big, near box moves more pixels than a small, far one.
 
 filterpy is the reference (DESIGN.md): `ReferenceFilter` runs the same model through
-`filterpy.kalman.KalmanFilter` one track at a time, and tests hold the two equal to 1e-9.
+`filterpy.kalman.KalmanFilter` one track at a time, and tests hold both forms equal to it
+(and the smoother to `filterpy.kalman.rts_smoother`) to 1e-9.
 """
 
 from __future__ import annotations

@@ -25,6 +25,13 @@ occluded otherwise. Source (`trackfuse.types.Source`): detected when matched, ka
 predicted, predicted when a gap filler wrote it (in `finalize`).
 
 Ids are owned by the tracker instance and start at 1.
+
+Speed: active tracks are a struct of arrays (no per-track objects); the Kalman filter runs
+in its exact factored form (trackfuse.kalman), one IoU matrix serves all three stages, and
+`_assign` skips the shared solver (trackfuse.association.assignment.linear_assignment) when
+the answer is provably the row-wise (or column-wise) minimum, i.e. whenever no two tracks
+want the same detection. About 0.1 ms per frame at 7 boxes, 0.2 ms at 45 (2-core CPU).
+Memory: the history (a few small arrays per frame) grows with the sequence, for `finalize`.
 """
 
 from __future__ import annotations
@@ -173,16 +180,16 @@ class TrackerConfig:
         noise: the Kalman filter's noise levels.
     """
 
-    high_thresh: float = _field(0.6, 0.0, 1.0, "stage-1 score threshold")
+    high_thresh: float = _field(0.5, 0.0, 1.0, "stage-1 score threshold")
     low_thresh: float = _field(0.1, 0.0, 1.0, "lowest usable score")
-    new_track_thresh: float = _field(0.7, 0.0, 1.0, "birth score")
+    new_track_thresh: float = _field(0.8, 0.0, 1.0, "birth score")
     match_thresh: float = _field(0.8, 0.0, 1.0, "stage-1 cost gate")
     low_match_thresh: float = _field(0.5, 0.0, 1.0, "stage-2 cost gate")
     unconfirmed_match_thresh: float = _field(0.7, 0.0, 1.0, "stage-3 cost gate")
     fuse_score: bool = True
-    min_hits: int = _field(2, 1, 100, "observations to confirm")
+    min_hits: int = _field(3, 1, 100, "observations to confirm")
     confirm_on_first_frame: bool = True
-    track_buffer_s: float = _field(1.0, 0.0, 3600.0, "lost-track lifetime, seconds")
+    track_buffer_s: float = _field(2.0, 0.0, 3600.0, "lost-track lifetime, seconds")
     min_box_area: float = _field(10.0, 0.0, 1e8, "smallest detection, px^2")
     out_of_view_fraction: float = _field(0.5, 0.0, 1.0, "inside fraction below which out of view")
     lost_size_velocity: bool = False
@@ -714,8 +721,11 @@ class Tracker:
             rows = hidden.nonzero()[0]
             frac = self._inside_fraction(cxcywh[rows])
             state[rows[frac < self.config.out_of_view_fraction]] = _OUT
-        source = hidden.view(np.int8)  # detected 0, kalman 1
+        source = hidden.view(np.int8)  # detected 0, kalman 1 (a read-only view)
+        source.flags.writeable = False
         record = (self._ids.copy(), layouts, state, self._score.copy())
+        for arr in record:  # shared with FrameTracks below: the history must not change
+            arr.flags.writeable = False
         if self._n_tentative == 0:
             ft = FrameTracks(
                 self.frame, float(self.t), record[0], layouts, state, source, record[3],

@@ -14,7 +14,7 @@ import importlib
 SUITES: list[tuple[str, str]] = [
     ("predictor", "trackfuse.predictor.experiments"),
     ("association", "trackfuse.association.experiments"),
-    ("recovery", "trackfuse.recovery_experiments"),
+    ("recovery", "trackfuse.recovery"),
 ]
 
 
@@ -25,7 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run an experiment suite; each writes Markdown, JSON and plots under --out.",
     )
     sub = p.add_subparsers(dest="suite", metavar="SUITE")
-    for name, module_name in SUITES:
+    for _name, module_name in SUITES:
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:

@@ -27,6 +27,7 @@ import argparse
 import dataclasses
 import sys
 import time
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -148,11 +149,19 @@ def track_sequence(
     norm = None
     if score_norm not in ("auto", "none", "rank"):
         raise ValueError(f"score_norm must be auto, none or rank, got {score_norm!r}")
-    if is_file and score_norm != "none":
+    if is_file:
         scores = base.table.scores
-        off_scale = len(scores) and (scores.min() < 0.0 or scores.max() > 1.0)
-        if score_norm == "rank" or off_scale:
+        off_scale = bool(len(scores)) and (scores.min() < 0.0 or scores.max() > 1.0)
+        if score_norm == "rank" or (score_norm == "auto" and off_scale):
             norm = rank_scores(scores)
+        elif off_scale:
+            warnings.warn(
+                f"{seq.path}: detection scores outside [0, 1] ({scores.min():g}.."
+                f"{scores.max():g}) used raw (--score-norm none); the tracker's thresholds "
+                "assume 0-1 scores",
+                UserWarning,
+                stacklevel=2,
+            )
     elif score_norm == "rank":
         raise ValueError("--score-norm rank needs a detection file (the whole file's scores)")
     cfg = TrackerConfig()

@@ -11,6 +11,12 @@ row does. Nothing in numpy or pandas is patched.
 
 MOTP here is TrackEval's: the mean IoU of the matched pairs, a fraction in [0, 1] (higher is
 better); motmetrics' own `motp` is the mean distance 1 - IoU (`motp_distance`).
+
+Against TrackEval (its reference run on MOT17 train, tests/test_metrics_parity.py): IDF1 and
+the identity counts are equal; MOTA differs by at most 4e-4 per sequence, because motmetrics
+keeps a gt's last correspondence across frames where it was unmatched while TrackEval's CLEAR
+prefers only the previous frame's; MT/PT/ML/Frag follow motmetrics' definitions and can
+differ from TrackEval's by a few tracks.
 """
 
 from __future__ import annotations

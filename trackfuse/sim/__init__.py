@@ -5,16 +5,20 @@
 - `simulate_corpus(out, split, n, frames=None, video=False)`: many scenes, disjoint seeds per split.
 - `synthesize_phone(times, positions_xy, receiver_xy, rng, config)`: the phone sensor models
   (IMU19, FTM, RSSI) as a function of any ground-plane trajectory, for real trajectories too.
+- `phones_for_sequence(seq, n_phones=3, seed=0)`, `phones_for_tracks(...)`,
+  `lift_boxes_to_ground(...)`: phones for real ground truth (e.g. MOT17), boxes lifted to the
+  ground with a pinhole camera.
 - `write_preview(seq_dir, out_path)`: a video with the ground truth drawn.
 
 Modules: world (people, occluders, presets), camera (pinhole with per-frame pose), visibility
 (boxes, depth, ray-cast visibility), detections (detector model), sensors (phones), render
-(OpenCV frames), scene, corpus, preview.
+(OpenCV frames), scene, corpus, realdata, preview.
 """
 
 from trackfuse.sim.corpus import SPLIT_SEED_BASE, corpus_seeds, simulate_corpus
 from trackfuse.sim.detections import DetectorConfig
 from trackfuse.sim.preview import write_preview
+from trackfuse.sim.realdata import lift_boxes_to_ground, phones_for_sequence, phones_for_tracks
 from trackfuse.sim.scene import SimConfig, SimScene, scene_statistics, simulate_scene, write_scene
 from trackfuse.sim.sensors import PhoneSignals, SensorConfig, synthesize_phone
 from trackfuse.sim.world import PRESETS
@@ -28,6 +32,9 @@ __all__ = [
     "SimConfig",
     "SimScene",
     "corpus_seeds",
+    "lift_boxes_to_ground",
+    "phones_for_sequence",
+    "phones_for_tracks",
     "scene_statistics",
     "simulate_corpus",
     "simulate_scene",

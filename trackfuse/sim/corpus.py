@@ -7,8 +7,9 @@ in the order given (default campus, street, crowd). Layout:
     OUT/<split>/<preset>-<seed:07d>/   one sequence folder per scene (trackfuse.sim.scene)
     OUT/<split>/corpus.json            the index: split, seeds, presets, folder names
 
-A scene folder that already holds a complete sequence (sim.json written last) is kept, so an
-interrupted corpus run continues where it stopped.
+A scene folder that already holds the same scene (sim.json, written last, names the same
+preset, seed and frames; video.mp4 present when asked for) is kept, so an interrupted corpus
+run continues where it stopped; any other folder content is rewritten.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from trackfuse.io_atomic import atomic_write_text
-from trackfuse.sim.scene import simulate_scene, write_scene
+from trackfuse.sim.scene import DEFAULT_FRAMES, simulate_scene, write_scene
 from trackfuse.sim.world import PRESETS
 
 SPLIT_SEED_BASE: dict[str, int] = {"train": 0, "val": 1_000_000, "test": 2_000_000}
@@ -35,6 +36,17 @@ def corpus_seeds(split: str, n: int) -> list[int]:
         raise ValueError(f"n must be in 0..{SPLIT_SIZE_MAX}, got {n}")
     base = SPLIT_SEED_BASE[split]
     return list(range(base, base + n))
+
+
+def _complete(folder: Path, preset: str, seed: int, frames: int | None, video: bool) -> bool:
+    """Whether `folder` already holds this exact scene (sim.json is written last)."""
+    try:
+        meta = json.loads((folder / "sim.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return False
+    want = DEFAULT_FRAMES if frames is None else frames
+    same = (meta.get("preset"), meta.get("seed"), meta.get("frames")) == (preset, seed, want)
+    return same and (not video or (folder / "video.mp4").is_file())
 
 
 def simulate_corpus(
@@ -69,7 +81,7 @@ def simulate_corpus(
     for i, seed in enumerate(tqdm(seeds, desc=f"simulate {split}", disable=not progress)):
         preset = chosen[i % len(chosen)]
         folder = root / f"{preset}-{seed:07d}"
-        if not (folder / "sim.json").is_file():
+        if not _complete(folder, preset, seed, frames, video):
             scene = simulate_scene(preset, seed, frames, render=video)
             write_scene(scene, folder, video=video)
         folders.append(folder)

@@ -41,30 +41,33 @@ def _ground_texture(
     h = int(np.ceil((y_range[1] - y_range[0]) / _TEXTURE_RES_M))
     xs = x_range[0] + (np.arange(w) + 0.5) * _TEXTURE_RES_M
     ys = y_range[0] + (np.arange(h) + 0.5) * _TEXTURE_RES_M
-    # Low-frequency blotches: upsampled noise.
-    small = rng.normal(0, 1, (max(h // 25, 2), max(w // 25, 2), 1)).astype(np.float32)
-    blotch = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)[..., None]
-    fine = rng.normal(0, 1, (h, w, 1)).astype(np.float32)
+    # Brightness: low-frequency blotches (upsampled noise) plus a tiled fine grain.
+    small = rng.standard_normal((max(h // 25, 2), max(w // 25, 2)), dtype=np.float32)
+    shade = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC) * np.float32(14)
+    grain = rng.standard_normal((128, 128), dtype=np.float32) * np.float32(6)
+    shade += np.tile(grain, (h // 128 + 1, w // 128 + 1))[:h, :w]
+    tile = {"street": 0.5, "campus": 0.6}.get(kind, 1.0)
+    row_line = (ys % tile) < 0.03
+    col_line = (xs % tile) < 0.03
     if kind == "street":
-        road = (np.abs(ys) < 4.0)[:, None, None]
-        base = np.where(road, np.float32([70, 72, 75]), np.float32([150, 155, 160]))
-        base = np.broadcast_to(base, (h, w, 3)).astype(np.float32)
-        lane = (np.abs(ys) < 0.08)[:, None] & ((xs % 6.0) < 3.0)[None, :]
-        kerb = (np.abs(np.abs(ys) - 4.0) < 0.12)[:, None] & np.ones(w, bool)[None, :]
-        tile = 0.5
+        road = np.abs(ys) < 4.0
+        base = np.where(road[:, None], np.float32([70, 72, 75]), np.float32([150, 155, 160]))[
+            :, None, :
+        ]
+        row_line &= ~road
+        col_mortar = ~road
     else:
-        tile = 0.6 if kind == "campus" else 1.0
-        colour = [[[120, 140, 150]]] if kind == "campus" else [[[150, 150, 140]]]
-        base = np.broadcast_to(np.asarray(colour, np.float32), (h, w, 3)).copy()
-        lane = np.zeros((h, w), bool)
-        kerb = np.zeros((h, w), bool)
-    mortar = ((ys % tile) < 0.03)[:, None] | ((xs % tile) < 0.03)[None, :]
+        colour = [120, 140, 150] if kind == "campus" else [150, 150, 140]
+        base = np.asarray(colour, np.float32)[None, None, :]
+        col_mortar = np.ones(h, bool)
+    img = base + shade[..., None]
+    img[row_line] *= np.float32(0.75)  # mortar lines between paving tiles
+    img[np.ix_(col_mortar, col_line)] *= np.float32(0.75)
     if kind == "street":
-        mortar &= (np.abs(ys) >= 4.0)[:, None]
-    img = base + np.float32(14) * blotch + np.float32(6) * fine
-    img[mortar] *= np.float32(0.75)
-    img[lane] = 220
-    img[kerb] = 190
+        kerb = np.abs(np.abs(ys) - 4.0) < 0.12
+        img[kerb] = 190
+        lane_rows = np.flatnonzero(np.abs(ys) < 0.08)
+        img[np.ix_(lane_rows, np.flatnonzero((xs % 6.0) < 3.0))] = 220
     if kind == "campus":  # a few lawn patches
         for _ in range(4):
             cx, cy = rng.uniform(*x_range), rng.uniform(y_range[0] + 20, y_range[1])

@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,6 +41,9 @@ from trackfuse.sim.detections import DetectorConfig, SimDetections, simulate_det
 from trackfuse.sim.sensors import PhoneSignals, SensorConfig, synthesize_phone
 from trackfuse.sim.visibility import GroundTruthFrames, ground_truth_frames
 from trackfuse.sim.world import PRESETS, World, build_world
+
+if TYPE_CHECKING:
+    from trackfuse.sim.render import Renderer
 
 F64 = NDArray[np.float64]
 DEFAULT_FRAMES = 600  # 60 s at 10 Hz
@@ -78,7 +82,7 @@ class SimScene:
     owners: dict[str, int]
     config: SimConfig
     render: bool = True
-    _renderer: object | None = None
+    _renderer: Renderer | None = None
 
     @property
     def name(self) -> str:
@@ -88,7 +92,7 @@ class SimScene:
     def n_frames(self) -> int:
         return self.world.n_frames
 
-    def renderer(self):  # noqa: ANN201 - trackfuse.sim.render.Renderer, imported lazily
+    def renderer(self) -> Renderer:
         """The frame renderer (built on first use; it precomputes the ground texture)."""
         if not self.render:
             raise ValueError(f"scene {self.name} was simulated with render=False")
@@ -119,29 +123,33 @@ class SimScene:
         return ds.DetectionTable(d.frames, d.tlwh, d.scores, d.depth)
 
     def phone_tables(self) -> tuple[ds.ImuTable, ds.WifiTable]:
-        ids = sorted(self.phones)
-        if not ids:
-            empty = np.zeros(0)
-            return (
-                ds.ImuTable(empty, np.zeros(0, str), np.zeros((0, 19))),
-                ds.WifiTable(empty, np.zeros(0, str), empty, empty, empty),
-            )
-        sig = [self.phones[p] for p in ids]
-        t = np.concatenate([s.imu_t for s in sig])
-        pid = np.concatenate([np.full(len(s.imu_t), p) for p, s in zip(ids, sig)])
-        vals = np.round(np.concatenate([s.imu for s in sig]), 5)
-        keep = t >= 0
-        o = np.lexsort((pid[keep], t[keep]))
-        imu = ds.ImuTable(t[keep][o], pid[keep][o], vals[keep][o])
-        wt = np.concatenate([s.wifi_t for s in sig])
-        wid = np.concatenate([np.full(len(s.wifi_t), p) for p, s in zip(ids, sig)])
-        cols = [
-            np.concatenate([getattr(s, c) for s in sig]) for c in ("ftm_range", "ftm_std", "rssi")
-        ]
-        keep = wt >= 0
-        o = np.lexsort((wid[keep], wt[keep]))
-        wifi = ds.WifiTable(wt[keep][o], wid[keep][o], *(c[keep][o] for c in cols))
-        return imu, wifi
+        return phone_tables(self.phones)
+
+
+def phone_tables(phones: dict[str, PhoneSignals]) -> tuple[ds.ImuTable, ds.WifiTable]:
+    """PhoneSignals per phone id -> the datasets' ImuTable and WifiTable, sorted by (t, phone);
+    IMU values rounded to 1e-5, rows with t < 0 (clock error before the first frame) dropped."""
+    ids = sorted(phones)
+    if not ids:
+        empty = np.zeros(0)
+        return (
+            ds.ImuTable(empty, np.zeros(0, str), np.zeros((0, 19))),
+            ds.WifiTable(empty, np.zeros(0, str), empty, empty, empty),
+        )
+    sig = [phones[p] for p in ids]
+    t = np.concatenate([s.imu_t for s in sig])
+    pid = np.concatenate([np.full(len(s.imu_t), p) for p, s in zip(ids, sig)])
+    vals = np.round(np.concatenate([s.imu for s in sig]), 5)
+    keep = t >= 0
+    o = np.lexsort((pid[keep], t[keep]))
+    imu = ds.ImuTable(t[keep][o], pid[keep][o], vals[keep][o])
+    wt = np.concatenate([s.wifi_t for s in sig])
+    wid = np.concatenate([np.full(len(s.wifi_t), p) for p, s in zip(ids, sig)])
+    cols = [np.concatenate([getattr(s, c) for s in sig]) for c in ("ftm_range", "ftm_std", "rssi")]
+    keep = wt >= 0
+    o = np.lexsort((wid[keep], wt[keep]))
+    wifi = ds.WifiTable(wt[keep][o], wid[keep][o], *(c[keep][o] for c in cols))
+    return imu, wifi
 
 
 def simulate_scene(

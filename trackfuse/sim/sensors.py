@@ -47,6 +47,7 @@ correction in trackfuse.phones' convention (camera time = file t + clock_offset)
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -154,7 +155,7 @@ class PhoneSignals:
     holding: str
     walking: NDArray[np.bool_]
 
-    def __iter__(self):  # noqa: ANN204 - unpack as the 6-tuple of the issue
+    def __iter__(self) -> Iterator[F64]:
         """Unpack as (imu_t, imu, wifi_t, ftm_range, ftm_std, rssi)."""
         return iter((self.imu_t, self.imu, self.wifi_t, self.ftm_range, self.ftm_std, self.rssi))
 

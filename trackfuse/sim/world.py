@@ -450,7 +450,15 @@ def build_world(
     return builder(rng, seed, n_frames, frame_rate, width, height, duration)
 
 
-def _campus(rng, seed, n_frames, frame_rate, width, height, duration) -> World:  # noqa: ANN001
+def _campus(
+    rng: np.random.Generator,
+    seed: int,
+    n_frames: int,
+    frame_rate: float,
+    width: int,
+    height: int,
+    duration: float,
+) -> World:
     fx, fy, cx, cy = _intrinsics(width, height, rng.uniform(70, 80))
     cam = PinholeCamera.static(
         fx=fx, fy=fy, cx=cx, cy=cy, width=width, height=height,
@@ -484,7 +492,15 @@ def _campus(rng, seed, n_frames, frame_rate, width, height, duration) -> World: 
                  int(rng.integers(3, 6)), "campus")  # fmt: skip
 
 
-def _street(rng, seed, n_frames, frame_rate, width, height, duration) -> World:  # noqa: ANN001
+def _street(
+    rng: np.random.Generator,
+    seed: int,
+    n_frames: int,
+    frame_rate: float,
+    width: int,
+    height: int,
+    duration: float,
+) -> World:
     fx, fy, cx, cy = _intrinsics(width, height, rng.uniform(75, 85))
     t = np.arange(n_frames) / frame_rate
     v0 = rng.uniform(1.0, 2.0)
@@ -528,7 +544,15 @@ def _street(rng, seed, n_frames, frame_rate, width, height, duration) -> World: 
                  int(rng.integers(3, 6)), "street")  # fmt: skip
 
 
-def _crowd(rng, seed, n_frames, frame_rate, width, height, duration) -> World:  # noqa: ANN001
+def _crowd(
+    rng: np.random.Generator,
+    seed: int,
+    n_frames: int,
+    frame_rate: float,
+    width: int,
+    height: int,
+    duration: float,
+) -> World:
     fx, fy, cx, cy = _intrinsics(width, height, rng.uniform(65, 75))
     cam = PinholeCamera.static(
         fx=fx, fy=fy, cx=cx, cy=cy, width=width, height=height,

@@ -1,0 +1,91 @@
+"""Train the shipped default checkpoint, predictor/weights/ltrajdiff.pt, with one command:
+
+    python -m trackfuse.predictor.make_default [--corpus runs/corpus] [--minutes 25]
+
+It simulates the training and validation corpus with trackfuse.sim (if not there yet; scenes
+already written are kept), trains LTrajDiff with the default config on 2 threads within the
+time budget (early stopping, the best epoch kept), evaluates it on the validation windows
+(DDIM 10 steps, RMS masks), and writes the checkpoint plus a model card
+(predictor/weights/ltrajdiff.json: command, data, minutes, metrics). Seeded: the same command
+gives the same corpus and, on the same machine and thread count, the same weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+from trackfuse.predictor.checkpoint import DEFAULT_WEIGHTS
+from trackfuse.predictor.train import TrainConfig, train
+from trackfuse.predictor.windows import WindowConfig, load_windows
+
+from trackfuse.io_atomic import atomic_write_text
+
+#: the model config of the shipped checkpoint (everything else: LTrajDiffConfig defaults)
+DEFAULT_OVERRIDES: dict = {"prediction_type": "sample"}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m trackfuse.predictor.make_default", description=__doc__.splitlines()[0]
+    )
+    p.add_argument(
+        "--corpus", default="runs/corpus", help="where the simulated corpus is (or is written)"
+    )
+    p.add_argument("--train-scenes", type=int, default=30)
+    p.add_argument("--val-scenes", type=int, default=4)
+    p.add_argument("--minutes", type=float, default=25.0, help="training budget (wall clock)")
+    p.add_argument("--epochs", type=int, default=200)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--out", default=str(DEFAULT_WEIGHTS))
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    t0 = time.monotonic()
+    from trackfuse.sim import simulate_corpus
+
+    corpus = Path(args.corpus)
+    simulate_corpus(corpus, "train", args.train_scenes, video=False)
+    simulate_corpus(corpus, "val", args.val_scenes, video=False)
+    window = WindowConfig()
+    train_w = load_windows(corpus / "train", window)
+    val_w = load_windows(corpus / "val", window)
+    t_data = time.monotonic() - t0
+    budget = max(1.0, args.minutes - t_data / 60.0)
+    cfg = TrainConfig(
+        epochs=args.epochs, patience=8, batch_size=256, seed=args.seed, max_minutes=budget
+    )
+    res = train("ltrajdiff", train_w, val_w, model_overrides=DEFAULT_OVERRIDES, cfg=cfg, window=window,
+                out=args.out, data_description={"corpus": str(corpus), "train_scenes": args.train_scenes,
+                                                "val_scenes": args.val_scenes, "simulator": "trackfuse.sim"})  # fmt: skip
+    from trackfuse.predictor.experiments import evaluate, fixed_masks
+    from trackfuse.predictor.infiller import PredictorInfiller
+
+    metrics = evaluate(
+        PredictorInfiller(args.out), val_w, fixed_masks(len(val_w), val_w.length, "random")
+    )
+    card = {
+        "command": "python -m trackfuse.predictor.make_default "
+        + " ".join(argv if argv is not None else sys.argv[1:]),
+        "model": "ltrajdiff",
+        "overrides": DEFAULT_OVERRIDES,
+        "train_windows": len(train_w),
+        "val_windows": len(val_w),
+        "epochs": len(res.history),
+        "best_val_loss": res.best_val,
+        "minutes_total": round((time.monotonic() - t0) / 60.0, 1),
+        "threads": args.threads,
+        "val_metrics_ddim10_hidden_frames": metrics,
+        "units": "mse_t: px^2 (cx, cy, w, h) + m^2 (depth); iou_d unclamped",
+    }
+    atomic_write_text(Path(args.out).with_suffix(".json"), json.dumps(card, indent=1) + "\n")
+    print(json.dumps(card, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,152 @@
+"""`trackfuse demo`: the product in one command (`make demo` runs `trackfuse demo --out runs/demo`).
+
+Simulates the default campus scene into OUT/scene and writes OUT/preview.mp4 with the ground
+truth drawn. When the fusion pipeline is available (trackfuse.pipeline), it then runs the
+three-way comparison of issue 6 (camera-only + linear interpolation, camera + phones, camera +
+phones + LTrajDiff) and writes OUT/results.md, OUT/results.json, OUT/comparison.png and
+OUT/annotated.mp4. A component that is not there (e.g. no shipped LTrajDiff checkpoint) is
+reported plainly and its row is skipped; no number is ever made up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+
+def _positive(text: str) -> int:
+    v = int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return v
+
+
+def _non_negative(text: str) -> int:
+    v = int(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text}")
+    return v
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "demo",
+        help="simulate the campus scene and compare camera-only, +phones, +phones+LTrajDiff",
+        description=(
+            "Simulate the default campus scene into OUT/scene, write OUT/preview.mp4 with the "
+            "ground truth drawn, then track it three ways (camera-only with linear "
+            "interpolation; camera + phones; camera + phones + LTrajDiff) and write a table, "
+            "a comparison plot and an annotated video."
+        ),
+    )
+    p.add_argument("--out", default="runs/demo", help="output folder (default %(default)s)")
+    p.add_argument("--seed", type=_non_negative, default=0, help="scene seed (default 0)")
+    p.add_argument(
+        "--frames", type=_positive, default=600, help="frames at 10 Hz (default %(default)s)"
+    )
+    p.add_argument(
+        "--preview-only",
+        action="store_true",
+        help="only simulate the scene and write the preview video (no tracking)",
+    )
+    p.add_argument(
+        "--no-video",
+        dest="video",
+        action="store_false",
+        help="do not render frames: no preview.mp4 or annotated.mp4 (fast)",
+    )
+    p.add_argument(
+        "--checkpoint",
+        default=None,
+        help="LTrajDiff checkpoint (default: the shipped one in predictor/weights/, if any)",
+    )
+    p.set_defaults(handler=run_demo)
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    from trackfuse.sim import simulate_scene, write_preview, write_scene
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    scene = simulate_scene("campus", args.seed, args.frames, render=args.video)
+    seq_dir = write_scene(scene, out / "scene", video=args.video)
+    print(f"simulated campus seed {args.seed}: {seq_dir} ({time.perf_counter() - t0:.1f} s)")
+    if args.video:
+        t1 = time.perf_counter()
+        write_preview(seq_dir, out / "preview.mp4")
+        print(f"wrote {out / 'preview.mp4'} (ground truth drawn, {time.perf_counter() - t1:.1f} s)")
+    if args.preview_only:
+        return 0
+    compare(seq_dir, out, video=args.video, checkpoint=args.checkpoint)
+    print(f"demo done in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+DEMO_RUNS = (
+    ("camera-only + linear", False, "linear"),
+    ("camera + phones", True, "linear"),
+    ("camera + phones + LTrajDiff", True, "ltrajdiff"),
+)
+DEMO_COLUMNS = ("HOTA", "IDF1", "IDSW", "occluded_recall", "iou_d_hidden", "fps")
+
+
+def compare(
+    seq_dir: Path, out: Path, *, video: bool = True, checkpoint: str | None = None
+) -> list[dict]:
+    """The issue-6 three-way comparison on one sequence folder: prints and writes the table
+    (OUT/results.md, results.json), the plot (OUT/comparison.png) and, with `video`, the
+    annotated video of the best run that ran (OUT/annotated.mp4). A run whose component is
+    missing (the LTrajDiff checkpoint) is reported as not run."""
+    from trackfuse.datasets import Sequence, write_tracks
+    from trackfuse.io_atomic import atomic_write_text
+    from trackfuse.recovery import RunConfig, clean_row, run_config, write_plot, write_table
+
+    probe = Sequence.open(seq_dir)
+    size = probe.info.image_size
+    probe.close()
+    rows: list[dict] = []
+    last_ok: tuple[str, list] | None = None
+    for name, phones, infill in DEMO_RUNS:
+        t1 = time.perf_counter()
+        try:
+            r = run_config(seq_dir, RunConfig(name, phones, infill), checkpoint=checkpoint)
+        except FileNotFoundError as exc:
+            print(f"{name}: not run: {exc} (train one with `trackfuse train`, or pass --checkpoint)")
+            rows.append({"name": name, "skipped": f"no checkpoint ({exc})"})
+            continue
+        r["name"] = name
+        tracks = r.pop("tracks")
+        run_dir = out / "runs" / name.replace(" + ", "+").replace(" ", "_")
+        write_tracks(run_dir, tracks, size)
+        rows.append(r)
+        last_ok = (name, tracks)
+        print(f"{name}: {r['frames']} frames in {time.perf_counter() - t1:.1f} s")
+    table = write_table(rows, DEMO_COLUMNS)
+    print()
+    print(table)
+    atomic_write_text(
+        out / "results.md",
+        "# trackfuse demo: campus scene\n\n" + table + "\niou_d_hidden: IoU-D over the "
+        "predicted (hidden-span) boxes against the person each track follows.\n",
+    )
+    atomic_write_text(
+        out / "results.json", json.dumps([clean_row(r) for r in rows], indent=2) + "\n"
+    )
+    write_plot(out / "comparison.png", rows, "camera-only vs + phones vs + phones + LTrajDiff")
+    print(f"wrote {out / 'results.md'}, {out / 'results.json'}, {out / 'comparison.png'}")
+    if video and last_ok is not None:
+        from trackfuse.draw import render_video
+
+        seq = Sequence.open(seq_dir)
+        try:
+            render_video(
+                out / "annotated.mp4", last_ok[1], seq.info.seq_length, seq.info.frame_rate,
+                seq.info.image_size, seq.read_frame if seq.has_frames else None,
+            )  # fmt: skip
+        finally:
+            seq.close()
+        print(f"wrote {out / 'annotated.mp4'} ({last_ok[0]}: predicted spans dashed with spread)")
+    return rows

@@ -1,0 +1,869 @@
+"""The fusion pipeline: detector -> tracker (+ phone matcher) -> gap filler, online and offline.
+
+    pipe = Pipeline(detector, Tracker(...), PhoneMatcher(...), infiller, config=PipelineConfig())
+    for k, (frame, phones, t) in enumerate(stream, 1):
+        result = pipe.step(frame, phones, t)   # FrameResult of frame k - lag (final)
+    tracks = pipe.finish()                    # whole tracks, every gap filled
+
+Online (`step`): every call advances the tracker one frame and returns the *final* boxes of the
+frame `lag_frames` (L) frames back, plus the provisional boxes of the newest frame. During those
+L frames a hidden span that ends (the track is seen again) is filled by the infiller; once a
+frame leaves the lag window it is final and never changes. L = 0 gives no look-ahead: gaps are
+never bridged backwards, only hidden tracks with a phone are extended.
+
+Hidden tracks whose phone is still matched are extended with predicted boxes (source
+`predicted`, state occluded or out_of_view): a window of the track's last `window_frames` frames
+(observed boxes plus the phone's features) ends at the current frame, and the infiller fills its
+hidden frames. All windows of a frame (the extensions and the gaps that closed) go to the
+infiller in one batched call. A phone-conditioned diffusion infiller (`PredictorInfiller` with
+samples > 1) gives a per-frame spread; an extension stops when
+
+- the phone goes silent (no Wi-Fi reading for `phone_silence_s` and no IMU sample this frame),
+- the spread's centre component exceeds `max_spread_frac` of the box height (the prediction
+  no longer says where the person is), or
+- it has run `max_extend_s` seconds, or the phone is matched to another, visible track.
+
+A hidden track without a phone (or whose extension stopped) is not output online: ByteTrack's
+convention (lost tracks are not reported), so a tracker's guess never counts as a detection.
+
+Offline (`run(sequence)`): steps through a sequence folder, then `finish()` returns every
+track with its interior gaps filled by the tracker's `finalize(infiller)` in one batched call
+and its trailing hidden span replaced by the online phone extension.
+
+Windows longer than a learned model's length: `SpanWindowInfiller` cuts each hidden span out
+of a long track with context around it, so a fixed-length model (LTrajDiff's 50 frames) fills
+gaps of tracks of any length; spans the window cannot hold go to a fallback filler.
+
+`track_sequence(seq_path, out_dir, ...)` is the one-call entry point for `trackfuse track`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import warnings
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from trackfuse import boxes as bx
+from trackfuse.channels import PHONE_CHANNELS
+from trackfuse.infill import InfillBatch, Infiller, InfillResult
+from trackfuse.types import Detections, PhoneFrame, Source, State, Track
+
+__all__ = [
+    "FrameResult",
+    "Pipeline",
+    "PipelineConfig",
+    "SpanWindowInfiller",
+    "load_infiller",
+    "track_sequence",
+]
+
+F64 = NDArray[np.float64]
+N_PHONE = len(PHONE_CHANNELS)
+
+
+# ----------------------------------------------------------------------------- config
+def _bounded(default: float, lo: float, hi: float) -> Any:  # noqa: ANN401
+    return field(default=default, metadata={"min": lo, "max": hi})
+
+
+@dataclass(frozen=True, kw_only=True)
+class PipelineConfig:
+    """Pipeline settings (checked on construction).
+
+    Attributes:
+        lag_frames: L, frames a result waits before it is final. More lag bridges longer gaps
+            online (a gap of up to L frames is filled once the track is seen again) at the price
+            of L frames of latency. 0: no look-ahead.
+        window_frames: frames of history (observed boxes + phone) in each infiller window;
+            at most the learned model's length (LTrajDiff: 50 = 5 s at 10 Hz).
+        extend_hidden: extend hidden tracks whose phone is matched with predicted boxes.
+        max_extend_s: longest extension, seconds. Longer keeps people through longer
+            occlusions, with boxes that drift further.
+        max_spread_frac: an extension stops when the predicted centre's spread (the larger of
+            the x and y standard deviations, pixels) exceeds this fraction of the box height.
+            Lower drops uncertain boxes sooner (fewer false positives, fewer recovered frames).
+        phone_silence_s: a phone with no Wi-Fi reading for this long and no IMU sample in the
+            frame is silent; its track's extension stops.
+        detector_errors: "skip" (a detector exception on one frame gives an empty frame and a
+            warning; `Pipeline.detector_failures` counts them) or "raise".
+    """
+
+    lag_frames: int = _bounded(10, 0, 10_000)
+    window_frames: int = _bounded(50, 2, 1000)
+    extend_hidden: bool = True
+    max_extend_s: float = _bounded(5.0, 0.0, 3600.0)
+    max_spread_frac: float = _bounded(0.5, 0.0, 100.0)
+    phone_silence_s: float = _bounded(2.0, 0.0, 3600.0)
+    detector_errors: str = "skip"
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            if "min" not in f.metadata:
+                continue
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not np.isfinite(v):
+                raise ValueError(f"PipelineConfig.{f.name} must be a finite number, got {v!r}")
+            if not f.metadata["min"] <= v <= f.metadata["max"]:
+                raise ValueError(
+                    f"PipelineConfig.{f.name}={v} outside [{f.metadata['min']}, "
+                    f"{f.metadata['max']}]"
+                )
+        for name in ("lag_frames", "window_frames"):
+            if int(getattr(self, name)) != getattr(self, name):
+                raise ValueError(f"PipelineConfig.{name} must be an integer")
+        if self.detector_errors not in ("skip", "raise"):
+            raise ValueError(
+                f"PipelineConfig.detector_errors must be 'skip' or 'raise', "
+                f"got {self.detector_errors!r}"
+            )
+
+
+# ----------------------------------------------------------------------------- results
+@dataclass(frozen=True, eq=False)
+class FrameResult:
+    """Boxes of one frame.
+
+    Attributes:
+        frame: frame number (1-based); t: seconds.
+        ids: (K,) track ids. layouts: (K, 5) [cx, cy, w, h, depth] (px, px, px, px, m).
+        states: (K,) `State` codes. sources: (K,) `Source` codes. scores: (K,).
+        phone_ids: (K,) object, '' where none. spread: (K, 5) standard deviation of predicted
+            layouts (0 where detected, NaN where the filler gives none).
+        final: True when this frame will not change any more (it left the lag window).
+        latest: for a lagged result, the provisional boxes of the newest frame (None when
+            lag is 0, where the result is itself the newest frame).
+    """
+
+    frame: int
+    t: float
+    ids: NDArray[np.int64]
+    layouts: F64
+    states: NDArray[np.int8]
+    sources: NDArray[np.int8]
+    scores: F64
+    phone_ids: NDArray[np.object_]
+    spread: F64
+    final: bool = True
+    latest: FrameResult | None = None
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @property
+    def boxes(self) -> F64:
+        """(K, 4) xyxy pixels."""
+        return bx.layout_to_xyxy(self.layouts)
+
+    @classmethod
+    def empty(cls, frame: int, t: float, *, final: bool = True) -> FrameResult:
+        return cls(
+            frame, t, np.zeros(0, np.int64), np.zeros((0, 5)), np.zeros(0, np.int8),
+            np.zeros(0, np.int8), np.zeros(0), np.zeros(0, object), np.zeros((0, 5)), final,
+        )  # fmt: skip
+
+
+@dataclass
+class _Row:
+    layout: F64
+    state: int
+    source: int
+    score: float
+    phone: str
+    spread: F64
+    emit: bool
+
+
+@dataclass
+class _FrameRec:
+    frame: int
+    t: float
+    rows: dict[int, _Row]
+    phones: PhoneFrame | None
+
+
+@dataclass
+class _History:
+    """One track's last `window_frames` frames (frame number, time, layout, observed)."""
+
+    frames: deque
+    times: deque
+    layouts: deque
+    observed: deque
+    last_obs_frame: int = 0
+    last_obs_t: float = -np.inf
+    last_score: float = float("nan")
+    phone: str = ""
+    hidden_since_t: float | None = None
+    extending: bool = True
+
+
+# ----------------------------------------------------------------------------- windows
+class SpanWindowInfiller(Infiller):
+    """Fit a fixed-length filler to hidden spans of tracks of any length.
+
+    Each hidden span of each (B, T) window is cut out with up to `length` frames around it
+    (context split evenly before and after, more on one side when the other runs out), all cut
+    windows go to `inner` in one call, and the filled frames are written back. Spans longer
+    than `length - 2` frames (no room for an observation on both sides) and windows `inner`
+    leaves NaN go to `fallback` (None: left NaN).
+
+    Args:
+        inner: the fixed-length filler (e.g. `PredictorInfiller`, length = its model's T).
+        length: its window length, frames.
+        fallback: the filler for what `inner` cannot fill.
+    """
+
+    def __init__(self, inner: Infiller, length: int, fallback: Infiller | None = None) -> None:
+        if length < 3:
+            raise ValueError(f"SpanWindowInfiller.length must be >= 3, got {length}")
+        self.inner, self.length, self.fallback = inner, int(length), fallback
+        self.name = getattr(inner, "name", "infiller")
+
+    def fill(self, batch: InfillBatch) -> InfillResult:
+        b, t = batch.shape
+        seen = batch.mask & batch.valid
+        out = np.where(seen[..., None], batch.layouts, np.nan)
+        spread = np.where(seen[..., None], 0.0, np.full((b, t, 5), np.nan))
+        if t <= self.length:
+            res = self.inner.fill(batch)
+            out, spread = self._merge(res, batch, out, spread, slice(None))
+            return self._fallback(batch, out, spread)
+        cuts: list[tuple[int, int, int, int, int]] = []  # (row, lo, hi, span_lo, span_hi)
+        for i in range(b):
+            v = np.flatnonzero(batch.valid[i])
+            if len(v) == 0:
+                continue
+            n = v[-1] + 1
+            hid = ~seen[i, :n]
+            edges = np.flatnonzero(np.diff(np.r_[0, hid.astype(np.int8), 0]))
+            for s0, s1 in zip(edges[::2], edges[1::2]):
+                span = s1 - s0
+                if span > self.length - 2:
+                    continue
+                room = self.length - span
+                before = min(room // 2, s0)
+                after = min(room - before, n - s1)
+                before = min(room - after, s0)
+                cuts.append((i, s0 - before, s1 + after, s0, s1))
+        if cuts:
+            tl = self.length
+            k = len(cuts)
+            lay = np.full((k, tl, 5), np.nan)
+            mask = np.zeros((k, tl), bool)
+            valid = np.zeros((k, tl), bool)
+            times = np.zeros((k, tl))
+            phone = None if batch.phone is None else np.full((k, tl, batch.phone.shape[2]), np.nan)
+            for j, (i, lo, hi, _, _) in enumerate(cuts):
+                m = hi - lo
+                lay[j, :m] = batch.layouts[i, lo:hi]
+                mask[j, :m] = seen[i, lo:hi]
+                valid[j, :m] = True
+                times[j, :m] = batch.times[i, lo:hi]
+                times[j, m:] = batch.times[i, hi - 1]
+                if phone is not None:
+                    phone[j, :m] = batch.phone[i, lo:hi]
+            res = self.inner.fill(InfillBatch(lay, mask, times, valid, phone, batch.image_size))
+            r_lay = np.asarray(res.layouts, np.float64)
+            r_sp = None if res.spread is None else np.asarray(res.spread, np.float64)
+            for j, (i, lo, _, s0, s1) in enumerate(cuts):
+                out[i, s0:s1] = r_lay[j, s0 - lo : s1 - lo]
+                if r_sp is not None:
+                    spread[i, s0:s1] = r_sp[j, s0 - lo : s1 - lo]
+        return self._fallback(batch, out, spread)
+
+    @staticmethod
+    def _merge(
+        res: InfillResult, batch: InfillBatch, out: F64, spread: F64, sel: slice
+    ) -> tuple[F64, F64]:
+        lay = np.asarray(res.layouts, np.float64)
+        hidden = (~batch.mask & batch.valid)[..., None]
+        out = np.where(hidden, lay, out)
+        if res.spread is not None:
+            spread = np.where(hidden, np.asarray(res.spread, np.float64), spread)
+        return out, spread
+
+    def _fallback(self, batch: InfillBatch, out: F64, spread: F64) -> InfillResult:
+        todo = batch.valid & ~batch.mask & ~np.isfinite(out[..., :4]).all(axis=2)
+        if self.fallback is not None and todo.any():
+            res = self.fallback.fill(batch)
+            fb = np.asarray(res.layouts, np.float64)
+            out = np.where(todo[..., None], fb, out)
+            if res.spread is not None:
+                spread = np.where(todo[..., None], np.asarray(res.spread, np.float64), spread)
+        return InfillResult(out, spread)
+
+
+def load_infiller(
+    spec: str | None,
+    *,
+    max_gap_s: float = 1.0,
+    samples: int = 4,
+    seed: int = 0,
+    checkpoint: str | Path | None = None,
+) -> Infiller | None:
+    """An infiller from its spec: none | linear | kalman | ltrajdiff | a checkpoint path.
+
+    Learned fillers (ltrajdiff = the shipped weights in predictor/weights/, or a checkpoint
+    file) are wrapped in `SpanWindowInfiller` with a linear fallback (gaps longer than the
+    model's window, up to `max_gap_s`), and sample `samples` times for the spread.
+
+    Raises:
+        FileNotFoundError: the checkpoint (or the shipped weights) is absent.
+        ValueError: an unknown spec or a corrupt checkpoint (its loader's message).
+    """
+    from trackfuse.infillers import LinearInfiller, make_infiller
+
+    name = "none" if spec is None else str(spec).strip()
+    if name.lower() in ("none", "linear", "kalman"):
+        return make_infiller(name, max_gap_s=max_gap_s)
+    if name.lower() == "ltrajdiff":
+        from trackfuse.predictor.checkpoint import DEFAULT_WEIGHTS
+
+        path = Path(checkpoint) if checkpoint is not None else DEFAULT_WEIGHTS
+    else:
+        path = Path(name)
+        if not path.suffix and not path.exists():
+            raise ValueError(
+                f"unknown infiller {spec!r}; expected none, linear, kalman, ltrajdiff or a "
+                "checkpoint file"
+            )
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: predictor checkpoint not found")
+    from trackfuse.predictor.infiller import PredictorInfiller
+
+    try:
+        inner = PredictorInfiller(path, samples=samples, seed=seed)
+    except (RuntimeError, EOFError, OSError, KeyError) as exc:  # torch's unpickling errors
+        raise ValueError(f"{path}: not a readable predictor checkpoint ({exc})") from exc
+    length = int(inner.cfg.length)
+    return SpanWindowInfiller(inner, length, LinearInfiller(max_gap_s=max_gap_s))
+
+
+# ----------------------------------------------------------------------------- pipeline
+class Pipeline:
+    """Detector + tracker + phone matcher + gap filler, one frame at a time.
+
+    Args:
+        detector: object with `detect(frame, frame_index) -> Detections` (trackfuse.detectors),
+            or None when `step` is always given Detections.
+        tracker: a `trackfuse.tracker.Tracker` (fresh: no frames yet).
+        matcher: the phone matcher (`trackfuse.association.matcher.PhoneMatcher`, any
+            `IdentityHook`), installed as the tracker's identity hook; None: no phones used.
+        infiller: the gap filler (`trackfuse.infill.Infiller`), None: no filling/extension.
+        config: `PipelineConfig`.
+    """
+
+    def __init__(
+        self,
+        detector: Any = None,  # noqa: ANN401
+        tracker: Any = None,  # noqa: ANN401
+        matcher: Any = None,  # noqa: ANN401
+        infiller: Infiller | None = None,
+        *,
+        config: PipelineConfig | None = None,
+    ) -> None:
+        from trackfuse.tracker import Tracker
+
+        if tracker is None:
+            tracker = Tracker()
+        if not isinstance(tracker, Tracker):
+            raise TypeError(f"tracker must be a trackfuse.tracker.Tracker, got {type(tracker)}")
+        if tracker.frame != 0:
+            raise ValueError("the tracker has already seen frames; give the pipeline a fresh one")
+        if matcher is not None:
+            if tracker.identity_hook is not None and tracker.identity_hook is not matcher:
+                raise ValueError("the tracker already holds another identity hook")
+            tracker.identity_hook = matcher
+        if infiller is not None and not isinstance(infiller, Infiller):
+            raise TypeError(f"infiller must be a trackfuse.infill.Infiller, got {type(infiller)}")
+        self.detector, self.tracker, self.matcher, self.infiller = (
+            detector, tracker, matcher, infiller,
+        )  # fmt: skip
+        self.config = config if config is not None else PipelineConfig()
+        self.frame = 0
+        self.detector_failures = 0
+        self.fill_calls = 0  # batched infiller calls (one per frame at most)
+        self._pending: deque[_FrameRec] = deque()
+        self._hist: dict[int, _History] = {}
+        self._phone_ring: deque[tuple[int, PhoneFrame | None]] = deque(
+            maxlen=int(self.config.window_frames)
+        )
+        self._last_wifi_t: dict[str, float] = {}
+        # Online extension rows of every frame (for `finish`): track id -> {frame: _Row}
+        self._extended: dict[int, dict[int, _Row]] = {}
+
+    # -- the per-frame step ---------------------------------------------------------------
+    def step(
+        self,
+        frame_or_detections: Detections | NDArray[np.uint8] | None,
+        phone_readings: PhoneFrame | None = None,
+        t: float | None = None,
+    ) -> FrameResult:
+        """Advance one frame; return the final result of frame `frame - lag_frames`.
+
+        Args:
+            frame_or_detections: this frame's Detections, or its image (BGR uint8, H x W x 3)
+                for the detector, or None (a detector that needs no image, e.g. a file).
+            phone_readings: this frame's PhoneFrame (trackfuse.phones resamples logs onto
+                frame times), or None when no phone reported.
+            t: seconds (camera clock, non-decreasing); None: (frame - 1) / frame_rate.
+
+        Returns:
+            FrameResult of the frame L frames back (`final` True), with `.latest` the
+            provisional boxes of this frame; before L frames have passed, an empty
+            non-final result for frame 0.
+        """
+        k = self.frame + 1
+        dets = self._detect(frame_or_detections, k)
+        if phone_readings is not None and not isinstance(phone_readings, PhoneFrame):
+            raise TypeError(f"phone_readings must be a PhoneFrame or None, got {type(phone_readings)}")
+        ft = self.tracker.update(dets, phone_readings, t)
+        self.frame = k
+        tk = float(ft.t)
+        self._note_phones(phone_readings, tk)
+        self._phone_ring.append((k, phone_readings))
+        rec = _FrameRec(k, tk, {}, phone_readings)
+        windows: list[tuple[str, int, Any]] = []  # (kind, track id, payload)
+        seen_now: set[int] = set()
+        for i in range(len(ft)):
+            tid = int(ft.ids[i])
+            seen_now.add(tid)
+            h = self._hist.get(tid)
+            if h is None:
+                h = self._hist[tid] = self._new_history()
+            st = int(ft.states[i])
+            lay = ft.layouts[i].copy()
+            obs = st == State.OBSERVED
+            h.phone = str(ft.phone_ids[i] or "")
+            self._push(h, k, tk, lay, obs)
+            if obs:
+                gap = k - h.last_obs_frame - 1 if h.last_obs_frame else 0
+                if gap > 0 and self.infiller is not None and self.config.lag_frames > 0:
+                    windows.append(("gap", tid, gap))
+                h.last_obs_frame, h.last_obs_t = k, tk
+                h.last_score = float(ft.scores[i])
+                h.hidden_since_t, h.extending = None, True
+                rec.rows[tid] = _Row(lay, st, int(Source.DETECTED), float(ft.scores[i]),
+                                     h.phone, np.zeros(5), True)  # fmt: skip
+            else:
+                if h.hidden_since_t is None:
+                    h.hidden_since_t = tk
+                rec.rows[tid] = _Row(lay, st, int(Source.KALMAN), float(ft.scores[i]),
+                                     h.phone, np.full(5, np.nan), False)  # fmt: skip
+                if self._may_extend(h, tk):
+                    windows.append(("ext", tid, None))
+        # Tracks the tracker dropped (lost past its buffer) but whose phone is still held.
+        if self.config.extend_hidden and self.infiller is not None:
+            held = self._held_phones()
+            for tid, h in list(self._hist.items()):
+                if tid in seen_now:
+                    continue
+                if h.phone and h.extending and held.get(h.phone) == tid and self._may_extend(h, tk):
+                    self._push(h, k, tk, np.full(5, np.nan), False)
+                    st = int(State.OCCLUDED)
+                    rec.rows[tid] = _Row(np.full(5, np.nan), st, int(Source.KALMAN), h.last_score,
+                                         h.phone, np.full(5, np.nan), False)  # fmt: skip
+                    windows.append(("ext", tid, None))
+                elif k - h.last_obs_frame > self.config.window_frames:
+                    del self._hist[tid]
+        self._pending.append(rec)
+        if windows:
+            self._fill_windows(windows, k)
+        return self._emit()
+
+    def finish(self) -> list[Track]:
+        """Whole tracks: the tracker's `finalize(infiller)` (interior gaps, one batched call)
+        plus the phone extensions past each track's last observation. The pipeline can keep
+        running afterwards."""
+        tracks = self.tracker.finalize(self.infiller)
+        by_id = {t.track_id: t for t in tracks}
+        out = []
+        for tid in sorted(set(by_id) | set(self._extended)):
+            ext = self._extended.get(tid, {})
+            base = by_id.get(tid)
+            if base is None:
+                continue  # never confirmed with an observation
+            have = set(base.frames.tolist())
+            extra = sorted(f for f in ext if f not in have)
+            if not extra:
+                out.append(base)
+                continue
+            rows = [ext[f] for f in extra]
+            sp_base = base.spread if base.spread is not None else np.where(
+                (base.source == Source.DETECTED)[:, None], 0.0, np.nan
+            ) * np.ones((len(base), 5))
+            frames = np.r_[base.frames, extra]
+            order = np.argsort(frames, kind="stable")
+            out.append(
+                Track(
+                    tid,
+                    frames[order],
+                    np.r_[base.layouts, np.array([r.layout for r in rows])][order],
+                    np.r_[base.scores, [r.score for r in rows]][order],
+                    np.r_[base.state, [r.state for r in rows]].astype(np.int8)[order],
+                    np.r_[base.source, [r.source for r in rows]].astype(np.int8)[order],
+                    phone_id=base.phone_id or (rows[-1].phone or None),
+                    spread=np.r_[sp_base, np.array([r.spread for r in rows])][order],
+                )
+            )
+        return out
+
+    def flush(self) -> list[FrameResult]:
+        """Finalise and return the frames still waiting in the lag window (end of stream)."""
+        out = []
+        while self._pending:
+            out.append(self._result(self._pending.popleft(), final=True))
+        return out
+
+    def run(
+        self, sequence: Any, *, progress: bool = False, max_frames: int | None = None  # noqa: ANN401
+    ) -> list[Track]:
+        """Track a whole sequence folder (a path or an open `trackfuse.datasets.Sequence`):
+        detections from the detector (frames read only when it needs them), phones from
+        phones/*.csv resampled onto the frame times; returns `finish()`'s tracks.
+
+        A phone log that ends early gives NaN readings (silent phones) from then on; logs
+        longer than the video are ignored past its last frame.
+        """
+        from tqdm import tqdm
+
+        from trackfuse.datasets import Sequence
+
+        seq = sequence if isinstance(sequence, Sequence) else Sequence.open(sequence)
+        try:
+            n = seq.num_frames if seq.has_frames else seq.info.seq_length
+            if max_frames is not None:
+                n = min(n, int(max_frames))
+            times = seq.frame_times()[:n]
+            series = seq.phone_series() if self.matcher is not None else None
+            needs_image = self.detector is not None and not _is_file_detector(self.detector)
+            if needs_image and not seq.has_frames:
+                raise ValueError(f"{seq.path}: the detector needs frames (img1/ or a video)")
+            for k in tqdm(range(1, n + 1), disable=not progress, leave=False, desc=seq.info.name):
+                phones = series.frame(k - 1) if series is not None else None
+                img = seq.read_frame(k) if needs_image else None
+                self.step(img, phones, float(times[k - 1]))
+            self.flush()
+        finally:
+            if seq is not sequence:
+                seq.close()
+        return self.finish()
+
+    # -- helpers --------------------------------------------------------------------------
+    def _detect(self, x: Any, k: int) -> Detections:  # noqa: ANN401
+        if isinstance(x, Detections):
+            return x
+        if self.detector is None:
+            raise ValueError(
+                "step() got no Detections and the pipeline has no detector "
+                f"(got {type(x).__name__})"
+            )
+        try:
+            dets = self.detector.detect(x, k)
+            if not isinstance(dets, Detections):
+                raise TypeError(f"detector returned {type(dets).__name__}, not Detections")
+            return dets
+        except Exception as exc:
+            if self.config.detector_errors == "raise":
+                raise
+            self.detector_failures += 1
+            warnings.warn(
+                f"frame {k}: detector failed ({type(exc).__name__}: {exc}); frame tracked "
+                "without detections",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            return Detections.empty()
+
+    def _new_history(self) -> _History:
+        w = int(self.config.window_frames)
+        return _History(deque(maxlen=w), deque(maxlen=w), deque(maxlen=w), deque(maxlen=w))
+
+    @staticmethod
+    def _push(h: _History, k: int, t: float, lay: F64, obs: bool) -> None:
+        if h.frames and h.frames[-1] == k:
+            return
+        h.frames.append(k)
+        h.times.append(t)
+        h.layouts.append(lay if obs else np.full(5, np.nan))
+        h.observed.append(obs)
+
+    def _note_phones(self, pf: PhoneFrame | None, t: float) -> None:
+        if pf is None:
+            return
+        fresh = np.isfinite(pf.ftm[:, 0]) | np.isfinite(pf.rssi)
+        age = np.where(np.isfinite(pf.wifi_age), pf.wifi_age, 0.0)
+        for pid, ok, a in zip(pf.ids.tolist(), fresh.tolist(), age.tolist()):
+            if ok:
+                self._last_wifi_t[pid] = max(self._last_wifi_t.get(pid, -np.inf), t - a)
+
+    def _phone_silent(self, pid: str, t: float) -> bool:
+        last = self._last_wifi_t.get(pid)
+        wifi_silent = last is None or t - last > self.config.phone_silence_s
+        pf = self._phone_ring[-1][1] if self._phone_ring else None
+        imu_now = False
+        if pf is not None and pid in set(pf.ids.tolist()):
+            imu_now = bool(np.isfinite(pf.imu[pf.index_of(pid)]).any())
+        return wifi_silent and not imu_now
+
+    def _held_phones(self) -> dict[str, int]:
+        """phone id -> the track that holds it: the matcher's current assignment, else the
+        phone's last owner (a hidden person's phone stays with its track until another track
+        takes it)."""
+        m = self.matcher
+        if m is None:
+            return {}
+        assignment = getattr(m, "assignment", None)
+        out: dict[str, int] = {}
+        last_owner = getattr(m, "last_owner", None)
+        if callable(last_owner):
+            for h in self._hist.values():
+                if h.phone and h.phone not in out:
+                    owner = last_owner(h.phone)
+                    if owner is not None:
+                        out[h.phone] = int(owner)
+        if isinstance(assignment, dict):
+            out.update({str(p): int(t) for t, p in assignment.items()})
+        return out
+
+    def _may_extend(self, h: _History, t: float) -> bool:
+        cfg = self.config
+        if not (cfg.extend_hidden and self.infiller is not None and h.phone and h.extending):
+            return False
+        if h.hidden_since_t is not None and t - h.hidden_since_t > cfg.max_extend_s:
+            h.extending = False
+            return False
+        if self._phone_silent(h.phone, t):
+            h.extending = False
+            return False
+        return True
+
+    def _fill_windows(self, windows: list[tuple[str, int, Any]], k: int) -> None:
+        """One batched infiller call for every extension and closed gap of frame k."""
+        w = int(self.config.window_frames)
+        b = len(windows)
+        lay = np.full((b, w, 5), np.nan)
+        mask = np.zeros((b, w), bool)
+        valid = np.zeros((b, w), bool)
+        times = np.zeros((b, w))
+        frames = np.zeros((b, w), np.int64)
+        want_phone = self.matcher is not None
+        phone = np.full((b, w, N_PHONE), np.nan) if want_phone else None
+        ring = {f: pf for f, pf in self._phone_ring}
+        for i, (_, tid, _) in enumerate(windows):
+            h = self._hist[tid]
+            n = len(h.frames)
+            lay[i, :n] = np.array(h.layouts)
+            mask[i, :n] = np.array(h.observed)
+            valid[i, :n] = True
+            times[i, :n] = np.array(h.times)
+            times[i, n:] = h.times[-1]
+            frames[i, :n] = np.array(h.frames)
+            if phone is not None and h.phone:
+                for j, f in enumerate(h.frames):
+                    pf = ring.get(f)
+                    if pf is not None and h.phone in set(pf.ids.tolist()):
+                        phone[i, j] = pf.features()[pf.index_of(h.phone)]
+        usable = mask.any(axis=1)
+        if not usable.any():
+            return
+        image_size = self.tracker.image_size
+        batch = InfillBatch(lay, mask, times, valid, phone, image_size)
+        self.fill_calls += 1
+        res = self.infiller.fill(batch)  # type: ignore[union-attr]
+        out = np.asarray(res.layouts, np.float64)
+        spread = None if res.spread is None else np.asarray(res.spread, np.float64)
+        pending = {r.frame: r for r in self._pending}
+        oldest_open = k - int(self.config.lag_frames)
+        for i, (kind, tid, _) in enumerate(windows):
+            h = self._hist[tid]
+            n = len(h.frames)
+            if kind == "ext":
+                cols = [n - 1]
+            else:
+                cols = [j for j in range(n) if not mask[i, j] and frames[i, j] >= oldest_open]
+            for j in cols:
+                f = int(frames[i, j])
+                rec = pending.get(f)
+                if rec is None or tid not in rec.rows:
+                    if rec is None:
+                        continue
+                    rec.rows[tid] = _Row(np.full(5, np.nan), int(State.OCCLUDED),
+                                         int(Source.KALMAN), h.last_score, h.phone,
+                                         np.full(5, np.nan), False)  # fmt: skip
+                row = rec.rows[tid]
+                new = out[i, j]
+                if not np.isfinite(new[:4]).all() or new[2] <= 0 or new[3] <= 0:
+                    continue
+                sp = spread[i, j] if spread is not None else np.full(5, np.nan)
+                if kind == "ext" and np.isfinite(sp[:2]).all():
+                    if max(sp[0], sp[1]) > self.config.max_spread_frac * new[3]:
+                        h.extending = False
+                        continue
+                new = new.copy()
+                if not np.isfinite(new[4]):
+                    new[4] = row.layout[4]
+                row.layout, row.source, row.spread, row.emit = new, int(Source.PREDICTED), sp, True
+                row.state = int(self._state_of(new))
+                if kind == "ext":
+                    self._extended.setdefault(tid, {})[f] = row
+
+    def _state_of(self, layout: F64) -> State:
+        size = self.tracker.image_size
+        if size is None:
+            return State.OCCLUDED
+        x1, y1, x2, y2 = bx.layout_to_xyxy(layout[None])[0]
+        w, h = size
+        iw = max(0.0, min(x2, w) - max(x1, 0.0))
+        ih = max(0.0, min(y2, h) - max(y1, 0.0))
+        area = max((x2 - x1) * (y2 - y1), 1e-9)
+        inside = iw * ih / area
+        frac = self.tracker.config.out_of_view_fraction
+        return State.OUT_OF_VIEW if inside < frac else State.OCCLUDED
+
+    def _emit(self) -> FrameResult:
+        lag = int(self.config.lag_frames)
+        newest = self._pending[-1]
+        if len(self._pending) > lag:
+            rec = self._pending.popleft()
+            res = self._result(rec, final=True)
+            if lag == 0:
+                return res
+            return dataclasses.replace(res, latest=self._result(newest, final=False))
+        return dataclasses.replace(
+            FrameResult.empty(0, newest.t, final=False), latest=self._result(newest, final=False)
+        )
+
+    @staticmethod
+    def _result(rec: _FrameRec, *, final: bool) -> FrameResult:
+        rows = [(tid, r) for tid, r in sorted(rec.rows.items()) if r.emit]
+        if not rows:
+            return FrameResult.empty(rec.frame, rec.t, final=final)
+        return FrameResult(
+            rec.frame,
+            rec.t,
+            np.array([tid for tid, _ in rows], np.int64),
+            np.array([r.layout for _, r in rows]),
+            np.array([r.state for _, r in rows], np.int8),
+            np.array([r.source for _, r in rows], np.int8),
+            np.array([r.score for _, r in rows]),
+            np.array([r.phone for _, r in rows], dtype=object),
+            np.array([r.spread for _, r in rows]),
+            final,
+        )
+
+
+def _is_file_detector(det: Any) -> bool:  # noqa: ANN401
+    from trackfuse.detectors.files import FileDetector
+
+    base = det
+    while not isinstance(base, FileDetector) and hasattr(base, "detector"):
+        base = base.detector
+    return isinstance(base, FileDetector)
+
+
+# ----------------------------------------------------------------------------- one call
+def build_pipeline(
+    seq: Any,  # noqa: ANN401
+    *,
+    detector: str = "file",
+    infill: str = "linear",
+    phones: bool = True,
+    checkpoint: str | Path | None = None,
+    max_gap_s: float | None = None,
+    lag_frames: int = 10,
+    samples: int = 4,
+    seed: int = 0,
+) -> Pipeline:
+    """A Pipeline for an open `Sequence`: detector spec, tracker sized to the sequence, the
+    phone matcher when `phones` and the sequence has phone logs, the infiller of `infill`.
+
+    `max_gap_s` (default: the track buffer, or 10 s with phones, since re-identification
+    bridges long occlusions) bounds the gaps the filler fills."""
+    from trackfuse.association.matcher import PhoneMatcher
+    from trackfuse.detectors.factory import make_detector
+    from trackfuse.tracker import Tracker, TrackerConfig
+
+    info = seq.info
+    use_phones = bool(phones) and (seq.imu is not None or seq.wifi is not None)
+    cfg = TrackerConfig()
+    gap = max_gap_s if max_gap_s is not None else (10.0 if use_phones else cfg.track_buffer_s)
+    det = make_detector(detector, seq)
+    tracker = Tracker(cfg, image_size=info.image_size, frame_rate=info.frame_rate)
+    matcher = None
+    if use_phones:
+        matcher = PhoneMatcher(
+            camera=seq.camera, image_size=info.image_size, frame_rate=info.frame_rate
+        )
+    inf = load_infiller(infill, max_gap_s=gap, samples=samples, seed=seed, checkpoint=checkpoint)
+    return Pipeline(det, tracker, matcher, inf, config=PipelineConfig(lag_frames=lag_frames))
+
+
+def track_sequence(
+    seq_path: str | Path,
+    out_dir: str | Path,
+    *,
+    detector: str = "file",
+    infill: str = "linear",
+    phones: bool = True,
+    video: bool = False,
+    checkpoint: str | Path | None = None,
+    max_gap_s: float | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Track one sequence folder with the full pipeline; write out_dir/tracks.txt, tracks.csv
+    (and annotated.mp4 with `video`).
+
+    Args:
+        infill: none | linear | kalman | ltrajdiff | a checkpoint path.
+        phones: use phones/*.csv (matcher, re-identification, extensions) when present.
+        checkpoint: LTrajDiff checkpoint for infill="ltrajdiff" (default: the shipped one).
+
+    Returns:
+        {"name", "frames", "tracks", "seconds", "fps", "phones_used", "infill",
+        "detector_failures", "tracks_txt", "tracks_csv", "video"}.
+    """
+    from trackfuse.datasets import Sequence, write_tracks
+
+    seq = Sequence.open(seq_path)
+    try:
+        pipe = build_pipeline(
+            seq, detector=detector, infill=infill, phones=phones, checkpoint=checkpoint,
+            max_gap_s=max_gap_s,
+        )  # fmt: skip
+        t0 = time.perf_counter()
+        tracks = pipe.run(seq, progress=progress)
+        secs = time.perf_counter() - t0
+        out = Path(out_dir)
+        txt, csv = write_tracks(out, tracks, seq.info.image_size)
+        vid = None
+        if video:
+            from trackfuse.draw import render_video
+
+            n = pipe.frame
+            vid = render_video(
+                out / "annotated.mp4", tracks, n, seq.info.frame_rate, seq.info.image_size,
+                seq.read_frame if seq.has_frames else None,
+            )  # fmt: skip
+        return {
+            "name": seq.info.name,
+            "frames": pipe.frame,
+            "tracks": len(tracks),
+            "seconds": secs,
+            "fps": pipe.frame / secs if secs > 0 else float("inf"),
+            "phones_used": pipe.matcher is not None,
+            "infill": infill,
+            "detector_failures": pipe.detector_failures,
+            "tracks_txt": str(txt),
+            "tracks_csv": str(csv),
+            "video": None if vid is None else str(vid),
+        }
+    finally:
+        seq.close()
