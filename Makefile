@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 WHEELS := $(wildcard /opt/wheels)
 PIP_FLAGS := -c constraints.txt $(if $(WHEELS),--find-links $(WHEELS),)
 
-.PHONY: install demo test test-slow bench lint format clean
+.PHONY: install demo test test-slow bench bench-peers lint format clean
 
 install: $(STAMP)
 
@@ -28,6 +28,10 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run --out runs/bench
+
+# The peer trackers (roboflow trackers 2.6.1) live in their own venv: they pull GUI OpenCV.
+bench-peers:
+	bash benchmarks/setup_peers.sh
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -1,19 +1,25 @@
 """Camera-track <-> phone matching over time (ViTag-style windows, plus memory).
 
 Every frame, `PhoneMatcher.update`:
-1. turns the tracks' layouts into ranges from the camera and ground-plane positions
+1. turns the tracks' layouts into ranges from the FTM receiver and ground-plane positions
    (association.geometry; only frames the camera saw count as evidence),
-2. computes the cost terms of association.costs over the last `window_frames` frames for
-   all track x phone pairs at once (range vs FTM, starts/stops vs gait energy, turns vs the
-   phone's heading change, RSSI vs range),
-3. adds each pair's log-likelihood-ratio score to a decaying evidence total,
+2. computes the cost terms of association.costs for all track x phone pairs at once over the
+   last `window_frames` frames (range vs FTM, starts/stops vs gait energy, turns vs the
+   phone's heading change, RSSI vs range) and over `bias_window_s` (systematic range
+   offset), and combines them into a log-likelihood-ratio score per pair,
+3. explains away: a pair's score is reduced by a fraction of its best rival's (another
+   track for the phone, another phone for the track), so a passer-by who fits no better than
+   the owner gains little, then adds the result to a decaying evidence total,
 4. assigns phones to tracks by one Hungarian assignment (association.assignment) over the
    evidence, where leaving a track or a phone unmatched has an explicit cost (passers-by have
    no phone; a hidden person's phone has no track), an established pair gets a hysteresis
-   bonus, and a pair whose current window is clearly wrong is gated out.
+   bonus, a pair whose current window is clearly wrong is gated out, and a track that
+   vanished while holding a phone keeps a claim on it (its evidence decaying) until another
+   track out-evidences it: a hidden person's phone is not handed to the next lookalike.
 
 `reidentify` answers, for tracks that just started, whether their evidence points to a phone
-whose previous track was lost; such a new track is the old one coming back.
+whose previous track was lost; such a new track is the old one coming back, whatever the
+length of the occlusion (claims and lost owners are kept for `forget_after_s`).
 """
 
 from __future__ import annotations
@@ -89,14 +95,14 @@ class MatcherConfig:
     """
 
     window_frames: int = 10
-    evidence_half_life_s: float = 3.0
+    evidence_half_life_s: float = 10.0
     accept_score: float = 3.0
-    hysteresis: float = 3.0
+    hysteresis: float = 1.0
     gate_cost: float = 3.0
     gate_min_frames: int = 3
     reid_score: float = 3.0
-    distinct_margin: float = 2.0
-    competition: float = 0.5
+    distinct_margin: float = 0.0
+    competition: float = 0.8
     motion_window_s: float = 1.0
     weight_range: float = C.DEFAULT_WEIGHTS["range"]
     weight_bias: float = C.DEFAULT_WEIGHTS["bias"]
@@ -105,7 +111,7 @@ class MatcherConfig:
     weight_turn: float = C.DEFAULT_WEIGHTS["turn"]
     weight_rssi: float = C.DEFAULT_WEIGHTS["rssi"]
     receiver_height_m: float | None = None
-    range_loss_scale: float = 2.0
+    range_loss_scale: float = 1.0
     null_range: float = C.NULL_COSTS["range"]
     forget_after_s: float = 600.0
 
@@ -278,7 +284,6 @@ class PhoneMatcher:
         # Tracks that vanished while holding a phone keep their claim (with decaying evidence)
         # until another track out-evidences them: a hidden person's phone is not up for grabs.
         self._absent_holders: dict[int, str] = {}
-        self._last_cost: dict[tuple[int, str], float] = {}
         self._last_t: float | None = None
 
     # -- public ---------------------------------------------------------------------------
@@ -393,7 +398,8 @@ class PhoneMatcher:
                 # phone (another track) and for its track (another phone)
                 pos = np.maximum(score, 0.0)
                 rival = np.maximum(_runner_up(pos, axis=0), _runner_up(pos, axis=1))
-                score = score - self.config.competition * rival
+                has = combined.evidence > 0  # no evidence stays no evidence
+                score = np.where(has, score - self.config.competition * rival, 0.0)
         for tid, pid in list(self._absent_holders.items()):
             ev = self._evidence.get(tid, {})
             if pid in ev:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -342,6 +343,19 @@ def to_markdown(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _machine() -> str:
+    """CPU model, logical CPU count, Python version (for the report header)."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} logical CPUs, Python {platform.python_version()}"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.run", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
@@ -378,8 +392,7 @@ def main(argv: list[str] | None = None) -> int:
         "trackers": trackers,
         "peers_skipped": skipped,
         "environment": {
-            "machine": f"{platform.machine()} {platform.processor() or ''} "
-            f"python {platform.python_version()}".strip(),
+            "machine": _machine(),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         },
         "public_scores": args.public_scores,

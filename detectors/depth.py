@@ -6,15 +6,19 @@ last entry of a layout [cx, cy, w, h, depth]. Three estimators, one interface:
 - `DepthMapDepth`: a folder of per-frame depth maps (.npy or .png; metres or millimetres);
   the median of the valid pixels in the central part of each box.
 - `GroundPlaneDepth`: camera.json with `height_m` and `pitch_deg`; the ray through the box's
-  bottom-centre (the feet) meets the ground plane, and the box centre is taken
-  `target_height_m` above that point.
-- `HeightPriorDepth`: a person is `person_height_m` (1.7 m) tall; with pitch 0 the depth is
-  fy * H / h_pixels, with the camera's pitch the vertical extent is intersected exactly.
+  bottom-centre (the nearest foot) meets the ground plane; the body axis is taken
+  `body_radius_m` farther and the box centre `target_height_m` up that axis.
+- `HeightPriorDepth`: a person is `person_height_m` (1.7 m) tall; with pitch 0 and a thin
+  person the depth is fy * H / h_pixels; the camera's pitch and the body's depth
+  (`body_radius_m`) are modelled exactly for an upright cylinder.
 
 `ChainedDepth([a, b, ...])` fills what the first leaves NaN from the next (e.g. ground plane
 for people whose feet are visible, the height prior for those cut by the bottom edge).
-Accuracy on simulated scenes: see `measure_depth_accuracy` and the report in
-docs/INTERFACES.md (trackfuse.detectors).
+Accuracy on simulated campus scenes (`trackfuse.detectors.evaluate`, median relative
+error against gt/depth.txt): ground plane 0.3 % on the simulator's exact boxes, 0.5-0.7 % on
+MOG2 boxes, 1.8 % on its noisy det.txt boxes; height prior 4-10 %, which is the spread of
+the simulated people's heights (1.5-1.9 m) around the 1.7 m prior. Given each person's true
+height and radius, the height prior reproduces the simulator's depth to 0.01 %.
 
 Camera conventions (those of trackfuse.sim.camera): x right, y down, z forward; no roll;
 pitch positive when looking down; the ground is a plane `height_m` below the camera centre.

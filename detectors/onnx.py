@@ -203,7 +203,14 @@ class ONNXDetector:
             canvas, 1.0 / 255.0, c.input_size, swapRB=c.swap_rb, crop=False
         )
         self._net.setInput(blob)
-        return np.asarray(self._net.forward()), lb
+        try:
+            output = self._net.forward()
+        except cv2.error as exc:
+            raise ValueError(
+                f"{self.model_path}: the network failed on a {c.input_size[0]}x{c.input_size[1]} "
+                f"input (does input_size match the exported model?): {exc}"
+            ) from exc
+        return np.asarray(output), lb
 
     def detect(self, frame: np.ndarray | None, frame_index: int) -> Detections:
         img = as_bgr_uint8(frame)

@@ -24,10 +24,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
-from trackfuse import datasets as ds
 from trackfuse.association.matcher import PhoneMatcher
 from trackfuse.detectors.factory import make_detector
+
+from trackfuse import datasets as ds
 from trackfuse.draw import render_video
 from trackfuse.pipeline import Pipeline, PipelineConfig, load_infiller, track_sequence
 from trackfuse.tracker import Tracker
@@ -138,7 +138,9 @@ def track_video(
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("source", help="video file, image folder or sequence folder")
     p.add_argument("--out", required=True)
     p.add_argument("--imu", help="phones/imu.csv")

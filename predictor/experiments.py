@@ -462,8 +462,9 @@ def run_command(args: argparse.Namespace) -> int:
         protocol = Protocol(**{**protocol.__dict__, "seeds": args.seeds})
     if args.epochs:
         protocol = Protocol(**{**protocol.__dict__, "epochs": args.epochs})
-    if args.max_minutes:
-        protocol = Protocol(**{**protocol.__dict__, "max_minutes": args.max_minutes})
+    for key in ("max_minutes", "d_model", "eval_windows", "batch_size"):
+        if getattr(args, key):
+            protocol = Protocol(**{**protocol.__dict__, key: getattr(args, key)})
     train_w, val_w, test_w = corpus_windows(args, out, args.quick)
     s = run_protocol(
         out, protocol, train_w, val_w, test_w, progress=not args.quiet, threads=args.threads
@@ -508,6 +509,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", type=int, default=0, help="training seeds for Table 1 (default 3)")
     p.add_argument("--epochs", type=int, default=0, help="maximum epochs per model")
     p.add_argument("--max-minutes", type=float, default=0.0, help="training budget per model")
+    p.add_argument("--d-model", type=int, default=0, help="model width (default 64; quick 16)")
+    p.add_argument("--batch-size", type=int, default=0, help="training batch (default 256)")
+    p.add_argument(
+        "--eval-windows", type=int, default=0, help="test windows evaluated (default 2000)"
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(handler=run_command)

@@ -14,8 +14,10 @@ Behaviour at the edges (documented, tested):
   PHONE_CHANNELS is narrowed to the checkpoint's channel set; any other channel count raises;
 - windows shorter than the model's T are padded with hidden frames and cropped back; longer
   ones raise ValueError (cut them into windows of T frames);
-- frame rate: the median frame interval must match the checkpoint's rate within 25 %
-  (ValueError otherwise, naming both rates).
+- another frame rate (median interval off the checkpoint's by > 25 %): each window is put on
+  the model's time grid (nearest input frame per grid cell, seen frames first), filled there
+  and interpolated back onto its own times; a window spanning more than T model frames
+  raises ValueError.
 Seen frames come back exactly as given; spread (samples > 1) is the per-frame standard
 deviation over the samples (0 on seen frames).
 """
@@ -106,29 +108,88 @@ class PredictorInfiller(Infiller):
             )
         return np.pad(phone, ((0, 0), (0, t_model - t), (0, 0)), constant_values=np.nan)
 
-    def _check_rate(self, batch: InfillBatch) -> None:
+    def _rate_matches(self, batch: InfillBatch) -> bool:
+        """True when the median frame interval is within 25 % of the model's."""
         dt = np.diff(np.where(batch.valid, batch.times, np.nan), axis=1)
         dt = dt[np.isfinite(dt) & (dt > 0)]
         if len(dt) == 0:
-            return
+            return True
         model_dt = 1.0 / self.ckpt.window.frame_rate_hz
-        med = float(np.median(dt))
-        if abs(med - model_dt) > 0.25 * model_dt:
+        return abs(float(np.median(dt)) - model_dt) <= 0.25 * model_dt
+
+    def _fill_resampled(self, batch: InfillBatch) -> InfillResult:
+        """Fill windows at another frame rate: put each window on the model's time grid
+        (every grid cell takes its nearest input frame, seen frames first), fill there, and
+        interpolate the grid back onto the input times (linear in time)."""
+        b, t = batch.shape
+        rate = self.ckpt.window.frame_rate_hz
+        dt = 1.0 / rate
+        times = np.where(batch.valid, batch.times, np.nan)
+        t0 = np.nanmin(np.where(np.isfinite(times), times, np.inf), axis=1)  # (B,)
+        t0 = np.where(np.isfinite(t0), t0, 0.0)
+        u = (times - t0[:, None]) / dt  # (B, T) position on the grid, in model frames
+        cell = np.where(np.isfinite(u), np.rint(u), -1).astype(np.int64)
+        t_grid = int(cell.max()) + 1 if (cell >= 0).any() else 1
+        if t_grid > self.cfg.length:
             raise ValueError(
-                f"windows are at {1 / med:.3g} Hz but the checkpoint's model runs at "
-                f"{self.ckpt.window.frame_rate_hz:g} Hz; resample the track to the model rate"
+                f"windows span {t_grid} frames at the model's {rate:g} Hz, more than its "
+                f"{self.cfg.length}; cut them shorter"
             )
+        seen = batch.mask & batch.valid & np.isfinite(batch.layouts).all(axis=2)
+        n_ch = batch.phone.shape[2] if batch.phone is not None else 0
+        g_lay = np.full((b, t_grid, 5), np.nan)
+        g_seen = np.zeros((b, t_grid), bool)
+        g_valid = np.zeros((b, t_grid), bool)
+        g_phone = np.full((b, t_grid, n_ch), np.nan) if n_ch else None
+        best = np.full((b, t_grid), np.inf)
+        rows = np.arange(b)
+        for j in range(t):  # over input frames (not windows): each row is vectorised
+            c = cell[:, j]
+            ok = c >= 0
+            cc = np.clip(c, 0, t_grid - 1)
+            score = np.abs(u[:, j] - cc) - 10.0 * seen[:, j]  # seen frames win their cell
+            better = ok & (score < best[rows, cc])
+            r, k = rows[better], cc[better]
+            best[r, k] = score[better]
+            g_lay[r, k] = batch.layouts[r, j]
+            g_seen[r, k] = seen[r, j]
+            g_valid[r, k] = True
+            if g_phone is not None:
+                g_phone[r, k] = batch.phone[r, j]
+        # grid cells between input frames (input slower than the model) are hidden frames
+        last = np.where(g_valid, np.arange(t_grid), -1).max(axis=1)
+        g_valid = np.arange(t_grid)[None] <= last[:, None]
+        grid_times = t0[:, None] + dt * np.arange(t_grid)[None]
+        res = self.fill(InfillBatch(g_lay, g_seen, grid_times, g_valid, g_phone, batch.image_size))
+        lo = np.clip(np.floor(np.nan_to_num(u, nan=0.0)), 0, t_grid - 1).astype(np.int64)
+        hi = np.clip(lo + 1, 0, t_grid - 1)
+        w = np.clip(np.nan_to_num(u, nan=0.0) - lo, 0.0, 1.0)[..., None]
+
+        def back(g: np.ndarray) -> np.ndarray:  # (B, t_grid, 5) -> (B, T, 5)
+            a, c = g[rows[:, None], lo], g[rows[:, None], hi]
+            return np.where(np.isfinite(c), (1 - w) * a + w * c, a)
+
+        out = back(res.layouts)
+        keep = batch.mask[..., None] & np.isfinite(batch.layouts)
+        out = np.where(keep, batch.layouts, out)
+        out[~batch.valid] = np.nan
+        spread = None
+        if res.spread is not None:
+            spread = np.where(keep, 0.0, back(res.spread))
+            spread[~batch.valid] = np.nan
+        return InfillResult(out, spread)
 
     # ------------------------------------------------------------------------- filling
     @torch.inference_mode()
     def fill(self, batch: InfillBatch) -> InfillResult:
         b, t = batch.shape
         t_model = self.cfg.length
+        if not self._rate_matches(batch):
+            return self._fill_resampled(batch)
         if t > t_model:
             raise ValueError(
                 f"windows of {t} frames are longer than the model's {t_model}; cut them"
             )
-        self._check_rate(batch)
         finite = np.isfinite(batch.layouts).all(axis=2)
         seen = batch.mask & batch.valid & finite  # (B, T)
         lay = np.where(seen[..., None], batch.layouts, 0.0)
@@ -183,7 +244,7 @@ class PredictorInfiller(Infiller):
             memory = memory.repeat_interleave(k, dim=0)  # (n k, S, D)
             use_wb = self.write_back and self.cfg.use_visual
             y = sample_loop(
-                lambda y, kk: self.model.denoise(y, kk, memory),
+                self.model.denoiser.bind(memory),  # memory K/V projected once
                 self.scheduler,
                 (n * k, t, 5),
                 known=x.repeat_interleave(k, dim=0) if use_wb else None,

@@ -40,7 +40,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--val-scenes", type=int, default=4)
     p.add_argument("--minutes", type=float, default=25.0, help="training budget (wall clock)")
     p.add_argument("--epochs", type=int, default=200)
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (1: oversubscribed cores make more threads slower)",
+    )
+    p.add_argument(
+        "--batch-size", type=int, default=64, help="small batches: more steps per CPU minute"
+    )
     p.add_argument("--out", default=str(DEFAULT_WEIGHTS))
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
@@ -57,7 +65,11 @@ def main(argv: list[str] | None = None) -> int:
     t_data = time.monotonic() - t0
     budget = max(1.0, args.minutes - t_data / 60.0)
     cfg = TrainConfig(
-        epochs=args.epochs, patience=8, batch_size=256, seed=args.seed, max_minutes=budget
+        epochs=args.epochs,
+        patience=8,
+        batch_size=args.batch_size,
+        seed=args.seed,
+        max_minutes=budget,
     )
     res = train("ltrajdiff", train_w, val_w, model_overrides=DEFAULT_OVERRIDES, cfg=cfg, window=window,
                 out=args.out, data_description={"corpus": str(corpus), "train_scenes": args.train_scenes,

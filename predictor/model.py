@@ -10,8 +10,9 @@ trackfuse.predictor.normalize (layouts relative to the last seen box, z-scored p
           mean over the seen frames                                          -> o (B, D)
     MFM   (mu, sigma) = f(e);  z = sigma * g(o) + mu                          -> z (B, T, D)
     denoiser  transformer decoder on the noisy layouts y_k + step embedding,
-          cross-attending to z, predicts eps                                 -> (B, T, 5)
-    loss  || eps_hat - eps ||^2 with y_k = sqrt(a_bar_k) x + sqrt(1 - a_bar_k) eps
+          cross-attending to z, predicts y_0 or eps                           -> (B, T, 5)
+    loss  || y0_hat - x ||^2 (or the paper's || eps_hat - eps ||^2),
+          y_k = sqrt(a_bar_k) x + sqrt(1 - a_bar_k) eps, one random k per window
 
 Switches (the ablations, by config, not by copies): use_rms, use_tam, use_lem, use_mfm,
 use_mobile, use_visual. MID (a baseline) is this network with TAM, LEM and MFM off: the
@@ -22,6 +23,7 @@ The sampler lives in trackfuse.predictor.scheduler.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import torch
@@ -43,8 +45,11 @@ class LTrajDiffConfig:
         n_enc_layers: layers of TAM and of LEM; n_dec_layers: denoiser decoder layers.
         d_ff: feed-forward width; dropout: dropout probability.
         diffusion_steps: K of the forward process; schedule: "cosine" or "linear" betas.
-        prediction_type: what the denoiser regresses: "epsilon" (the paper: the noise) or
-            "sample" (the clean layouts y_0; same sampler, diffusers' convention).
+        prediction_type: what the denoiser regresses: "sample" (the clean layouts y_0, the
+            default) or "epsilon" (the paper: the noise). Same sampler either way (diffusers'
+            convention). With CPU-sized training, eps-prediction left the sampler far off
+            (hidden-frame MSE-T 45x that of y_0-prediction on the toy corpus): the error of
+            eps_hat is amplified by 1/sqrt(a_bar) at the noisy steps.
         use_rms: train with the random mask strategy (off: a fixed ratio `fixed_mask_ratio`
             of shuffled positions, MAE style).
         use_tam / use_lem / use_mfm: the modules (off: see the module docstring).
@@ -62,7 +67,7 @@ class LTrajDiffConfig:
     dropout: float = field(default=0.1, metadata={"bounds": (0.0, 0.9)})
     diffusion_steps: int = field(default=1000, metadata={"bounds": (2, 10000)})
     schedule: str = "cosine"
-    prediction_type: str = "epsilon"
+    prediction_type: str = "sample"
     use_rms: bool = True
     fixed_mask_ratio: float = field(default=0.75, metadata={"bounds": (0.0, 0.98)})
     use_tam: bool = True
@@ -210,7 +215,7 @@ class MFM(nn.Module):
 
 class Denoiser(nn.Module):
     """Transformer decoder over the noisy layouts y_k (+ step embedding), cross-attending to
-    the condition z; predicts the noise eps."""
+    the condition z; predicts y_0 (default) or the noise eps."""
 
     def __init__(self, cfg: LTrajDiffConfig) -> None:
         super().__init__()
@@ -233,6 +238,53 @@ class Denoiser(nn.Module):
         h = self.fc_in(y) + self.pos[:, : y.shape[1]] + temb[:, None]  # (B, T, D)
         h = self.decoder(h, memory + temb[:, None])  # (B, T, D)
         return self.fc_out(self.norm(h))  # (B, T, 5)
+
+    @torch.no_grad()
+    def bind(self, memory: torch.Tensor) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        """The same function as `forward(y, k, memory)` for a fixed memory, for sampling: the
+        cross-attention keys and values of the memory are projected once, not once per step
+        (the step embedding enters them linearly: (m + e) W = m W + e W). Eval mode only.
+
+        Returns:
+            denoise(y (B, T, 5), k (B,)) -> (B, T, 5).
+        """
+        if self.training:
+            raise RuntimeError("Denoiser.bind is for inference (call .eval() first)")
+        h_heads = self.decoder.layers[0].self_attn.num_heads
+        b, s, d = memory.shape
+        cached = []
+        for layer in self.decoder.layers:
+            wq, wk, wv = layer.multihead_attn.in_proj_weight.chunk(3)  # (D, D) each
+            bq, bk, bv = layer.multihead_attn.in_proj_bias.chunk(3)
+            cached.append(
+                (layer, wq, bq, wk, wv, F.linear(memory, wk, bk), F.linear(memory, wv, bv))
+            )
+
+        def heads(x: torch.Tensor) -> torch.Tensor:  # (B, L, D) -> (B, H, L, D/H)
+            return x.view(x.shape[0], x.shape[1], h_heads, d // h_heads).transpose(1, 2)
+
+        def merge(x: torch.Tensor) -> torch.Tensor:  # (B, H, L, D/H) -> (B, L, D)
+            return x.transpose(1, 2).reshape(x.shape[0], x.shape[2], d)
+
+        def denoise(y: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+            temb = self.step(sinusoidal_embedding(k, self.d))  # (B, D)
+            h = self.fc_in(y) + self.pos[:, : y.shape[1]] + temb[:, None]  # (B, T, D)
+            for layer, wq, bq, wk, wv, mem_k, mem_v in cached:
+                sa = layer.self_attn
+                q, kk, v = F.linear(layer.norm1(h), sa.in_proj_weight, sa.in_proj_bias).chunk(
+                    3, dim=-1
+                )
+                a = F.scaled_dot_product_attention(heads(q), heads(kk), heads(v))  # (B, H, T, D/H)
+                h = h + sa.out_proj(merge(a))
+                q = F.linear(layer.norm2(h), wq, bq)  # (B, T, D)
+                key = mem_k + F.linear(temb, wk)[:, None]  # (B, S, D)
+                val = mem_v + F.linear(temb, wv)[:, None]
+                a = F.scaled_dot_product_attention(heads(q), heads(key), heads(val))
+                h = h + layer.multihead_attn.out_proj(merge(a))
+                h = h + layer.linear2(layer.activation(layer.linear1(layer.norm3(h))))
+            return self.fc_out(self.norm(h))  # (B, T, 5)
+
+        return denoise
 
 
 # ----------------------------------------------------------------------------- model

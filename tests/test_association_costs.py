@@ -8,6 +8,7 @@ from trackfuse.association.costs import (
     TermCost,
     combine_costs,
     motion_cost,
+    range_bias_cost,
     range_cost,
     robust_loss,
     rssi_cost,
@@ -26,8 +27,10 @@ def test_range_cost_prefers_the_right_phone_and_matches_a_loop():
     # against a plain loop over pairs and frames
     for i in range(3):
         for j in range(3):
-            sig = np.sqrt(1.0 + (0.05 * track[i]) ** 2 + 0.3**2)
-            want = np.mean(np.log1p(((track[i] - ftm[j]) / sig / 2.0) ** 2))
+            var = 1.0 + (0.05 * track[i]) ** 2 + 0.3**2
+            d = ftm[j] - track[i]
+            sig = np.sqrt(np.where(d > 0, var + 1.5**2, var))  # FTM long: blocked sight
+            want = np.mean(np.log1p((d / sig / 2.0) ** 2))
             assert c.cost[i, j] == pytest.approx(want, rel=1e-12)
 
 
@@ -132,3 +135,31 @@ def test_combine_costs_weighs_by_evidence():
 def test_robust_loss_grows_slowly():
     assert robust_loss(0.0) == 0.0
     assert robust_loss(20.0) < 5.0 and robust_loss(1.0) == pytest.approx(np.log1p(0.25))
+
+
+def test_range_cost_tolerates_long_ftm_more_than_short():
+    track = np.full((1, 5), 10.0)
+    long_ = range_cost(track, np.full((1, 5), 12.0)).cost[0, 0]  # blocked line of sight
+    short = range_cost(track, np.full((1, 5), 8.0)).cost[0, 0]  # physically implausible
+    assert long_ < short
+
+
+def test_range_bias_cost_catches_a_consistent_offset():
+    rng = np.random.default_rng(3)
+    t = 50
+    track = np.linspace(10, 16, t)[None]
+    noise = rng.normal(0, 1.0, t)
+    readings = np.repeat(np.arange(t // 3 + 1), 3)[:t]  # held readings: ~3 frames each
+    held = lambda x: x[readings * 3]  # noqa: E731
+    right = held(track[0] + noise)
+    short = held(track[0] - 1.5 + noise)  # someone 1.5 m further away than the phone
+    long_ = held(track[0] + 1.5 + noise)  # the owner behind an obstacle (NLOS)
+    c = range_bias_cost(track, np.stack([right, short, long_]), np.ones((3, t)))
+    assert c.cost[0, 0] < 0.3 and c.cost[0, 2] < 0.3
+    assert c.cost[0, 1] > 1.5
+    # the per-frame loss separates the same pairs much less
+    per_frame = range_cost(track, np.stack([right, short]), np.ones((2, t))).cost[0]
+    assert per_frame[1] - per_frame[0] < c.cost[0, 1] - c.cost[0, 0]
+    # one reading held over the whole window is not enough
+    one = range_bias_cost(track, np.full((1, t), 5.0))
+    assert one.count[0, 0] == 0 and np.isnan(one.cost[0, 0])

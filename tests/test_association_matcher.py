@@ -408,3 +408,48 @@ def test_no_camera_falls_back_with_one_warning():
         warnings.simplefilter("ignore")
         idp, total, _ = run_gt_tracks(scene, MatcherConfig(), camera=None)
     assert total > 0 and idp >= 0.9
+
+
+def _twin_scene(seed: int) -> Scene:
+    """Person 0 carries phone00; person 1 walks person 0's path 12 % further from the camera
+    (1-3 m in range, identical motion), so only the range tells them apart, and weakly."""
+    scene = synth_scene(n_people=2, seconds=30, seed=seed, n_phones=1)
+    scene.layouts[1] = scene.layouts[0]
+    scene.layouts[1, :, 0] += 150.0
+    scene.layouts[1, :, 4] *= 1.12
+    scene.visible[:] = True
+    return scene
+
+
+def test_competition_explains_away_a_lookalike():
+    scene = _twin_scene(12)
+    ev = {}
+    for comp in (0.0, 0.8):
+        _, _, m = run_gt_tracks(scene, MatcherConfig(competition=comp))
+        ev[comp] = (m.evidence(1, "phone00"), m.evidence(2, "phone00"))
+        assert m.assignment.get(1) == "phone00"
+    assert ev[0.8][1] < ev[0.0][1]  # the lookalike gains less with competition
+    assert ev[0.8][0] - ev[0.8][1] > ev[0.0][0] - ev[0.0][1]
+
+
+def test_hidden_owner_keeps_its_phone_from_a_lookalike():
+    # the lookalike (6 % further, same motion) shows up only while the owner is hidden: with
+    # no rival in view it gains evidence, but the hidden owner's claim holds the phone
+    scene = synth_scene(n_people=2, seconds=30, seed=13, n_phones=1)
+    scene.layouts[1] = scene.layouts[0]
+    scene.layouts[1, :, 0] += 150.0
+    scene.layouts[1, :, 4] *= 1.06
+    m = PhoneMatcher(MatcherConfig(), camera=CAM, image_size=(1280, 720), frame_rate=FPS)
+    stolen = 0
+    for k in range(len(scene.t)):
+        people = [0] if k < 150 else ([1] if k < 200 else [0, 1])  # owner hidden for 5 s
+        out = m.update(scene.t[k], np.array(people) + 1, scene.layouts[people, k], None,
+                       scene.phone_frame(k))  # fmt: skip
+        if k == 149:
+            assert out == {1: "phone00"}
+        if 150 <= k < 200:
+            stolen += out.get(2) == "phone00"
+        if k == 199:  # enough to take a free phone: only the claim stops it
+            assert m.evidence(2, "phone00") > m.config.accept_score
+    assert stolen == 0
+    assert m.assignment == {1: "phone00"}  # back under its id, it has its phone again

@@ -53,7 +53,7 @@ def _seq(tmp_path: Path) -> Path:
 def test_scores_and_depth_errors(tmp_path: Path):
     seq = Sequence.open(_seq(tmp_path))
     fy = 10.0 * 40.0 / 1.7  # the height prior reads every 40 px box as 10 m
-    est = {"prior": HeightPriorDepth(CameraModel(fy, fy, 320.0, 240.0))}
+    est = {"prior": HeightPriorDepth(CameraModel(fy, fy, 320.0, 240.0), body_radius_m=0.0)}
     report = evaluate_detector(seq, FileDetector.from_sequence(seq), estimators=est)
     d = report["detection"]
     assert d["gt_boxes"] == 3  # two visible in frame 1, one in frame 2

@@ -122,7 +122,10 @@ def test_factory_specs(tmp_path: Path):
     with_depth = make_detector("file", seq_dir, depth="auto")
     assert isinstance(with_depth, WithDepth)
     out = with_depth.detect(None, 1)
-    np.testing.assert_allclose(out.depth, [500 * 1.7 / 60])  # height prior, no pitch
+    # Height prior, no pitch, a 0.2 m deep upright person: t_i = (y_i - cy) / fy and
+    # D = (H + r (|t1| + |t2|)) / (t2 - t1) (near fy H / h = 14.2 m for this thin box).
+    t1, t2 = (20 - 240) / 500, (80 - 240) / 500
+    np.testing.assert_allclose(out.depth, [(1.7 + 0.2 * (abs(t1) + abs(t2))) / (t2 - t1)])
     assert isinstance(make_depth_estimator("height", seq_dir), HeightPriorDepth)
     assert make_depth_estimator("none", seq_dir) is None
     for spec, error, match in [

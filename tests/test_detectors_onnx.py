@@ -149,6 +149,12 @@ def test_bad_frames(models):
         det.detect(np.zeros((180, 320, 3), np.int32), 1)
 
 
+def test_wrong_input_size(models):
+    det = ONNXDetector(models["yolov8"], input_size=(320, 320))  # exported at 160x128
+    with pytest.raises(ValueError, match="input_size"):
+        det.detect(_frame(320, 180, (100, 40, 160, 120)), 1)
+
+
 def test_missing_or_broken_model(tmp_path):
     with pytest.raises(FileNotFoundError):
         ONNXDetector(tmp_path / "nope.onnx")

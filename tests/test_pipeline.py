@@ -205,7 +205,7 @@ def test_a_detector_failure_on_one_frame_is_skipped_with_a_warning() -> None:
     strict = Pipeline(Flaky(), Tracker(), None, None,
                       config=PipelineConfig(detector_errors="raise"))  # fmt: skip
     with pytest.raises(RuntimeError, match="glitch"):
-        for k in range(1, 5):
+        for _k in range(1, 5):
             strict.step(np.zeros((4, 4, 3), np.uint8), None, None)
 
 
@@ -280,8 +280,9 @@ def test_track_sequence_runs_the_pipeline_on_a_folder(scene_dir: Path, tmp_path:
 def test_phone_logs_that_end_early_and_a_short_video(scene_dir: Path, tmp_path: Path) -> None:
     import shutil
 
-    from trackfuse import datasets as ds
     from trackfuse.association.matcher import PhoneMatcher
+
+    from trackfuse import datasets as ds
 
     short = tmp_path / "short"
     shutil.copytree(scene_dir, short)
@@ -314,3 +315,31 @@ def test_phone_logs_that_end_early_and_a_short_video(scene_dir: Path, tmp_path: 
     for t in tracks:
         late = t.frames[(t.source == Source.PREDICTED) & (t.frames > 75)]
         assert (late < t.frames[t.state == State.OBSERVED].max()).all()
+
+
+def test_an_interrupted_run_leaves_the_previous_outputs_valid(scene_dir: Path, tmp_path: Path) -> None:
+    from trackfuse import datasets as ds
+    from trackfuse.detectors.factory import make_detector
+
+    out = tmp_path / "o"
+    track_sequence(scene_dir, out, infill="linear", phones=False)
+    before = (out / "tracks.txt").read_bytes(), (out / "tracks.csv").read_bytes()
+
+    class Interrupting:
+        def __init__(self, inner) -> None:  # noqa: ANN001
+            self.detector = inner  # a wrapper, as WithDepth: the pipeline looks through it
+
+        def detect(self, frame, k):  # noqa: ANN001, ANN201
+            if k == 50:
+                raise KeyboardInterrupt
+            return self.detector.detect(frame, k)
+
+    seq = ds.Sequence.open(scene_dir)
+    pipe = Pipeline(Interrupting(make_detector("file", seq)), Tracker(image_size=(1280, 720)))
+    with pytest.raises(KeyboardInterrupt):  # not swallowed by detector_errors="skip"
+        pipe.run(seq)
+    seq.close()
+    assert (out / "tracks.txt").read_bytes() == before[0]
+    assert (out / "tracks.csv").read_bytes() == before[1]
+    assert pipe.frame == 49
+    assert not list(out.glob(".*tmp*"))

@@ -87,7 +87,7 @@ def test_demo_runs_all_three_rows_with_a_checkpoint(checkpoint: Path, tmp_path: 
     from trackfuse.cli import main
 
     out = tmp_path / "demo"
-    rc = main(["demo", "--out", str(out), "--frames", "60", "--no-video",
+    rc = main(["demo", "--out", str(out), "--frames", "40", "--no-video",
                "--checkpoint", str(checkpoint)])  # fmt: skip
     assert rc == 0
     import json

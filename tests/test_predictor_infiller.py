@@ -128,10 +128,15 @@ def test_short_long_padded_and_wrong_inputs(checkpoints, windows) -> None:
         filler.fill(
             InfillBatch(long, np.ones(long.shape[:2], bool), t_long, np.ones(long.shape[:2], bool))
         )
-    with pytest.raises(ValueError, match="30 Hz but the checkpoint's model runs at 10 Hz"):
-        filler.fill(
-            InfillBatch(w.layouts, _gap_mask(len(w)), w.times / 3, np.ones((len(w), 50), bool))
-        )
+    # 30 Hz windows are resampled onto the model's 10 Hz grid and back
+    m30 = _gap_mask(len(w))
+    ones = np.ones((len(w), 50), bool)
+    r30 = filler.fill(InfillBatch(w.layouts, m30, w.times / 3, ones, w.phone))
+    assert np.isfinite(r30.layouts).all()
+    np.testing.assert_array_equal(r30.layouts[m30], w.layouts[m30])
+    # a 3.3 Hz window spans 148 model frames: refused
+    with pytest.raises(ValueError, match="span 148 frames at the model's 10 Hz"):
+        filler.fill(InfillBatch(w.layouts, m30, w.times * 3, ones))
     with pytest.raises(ValueError, match="trained on 22"):
         filler.fill(InfillBatch(w.layouts, _gap_mask(len(w)), w.times, valid, w.phone[:, :, :7]))
 
@@ -160,3 +165,20 @@ def test_checkpoint_of_another_channel_set(tmp_path) -> None:
     )
     np.testing.assert_allclose(res.layouts, narrowed.layouts)
     assert load_checkpoint(out).normalizer.channels == IMU_CHANNELS
+
+
+def test_shipped_default_checkpoint_loads_and_fills(windows) -> None:
+    from trackfuse.predictor.checkpoint import DEFAULT_WEIGHTS
+    from trackfuse.predictor.infiller import load_infiller
+
+    if not DEFAULT_WEIGHTS.is_file():
+        pytest.skip(
+            f"no shipped checkpoint at {DEFAULT_WEIGHTS} (python -m trackfuse.predictor.make_default)"
+        )
+    filler = load_infiller()
+    assert filler.name == "ltrajdiff" and filler.ckpt.window.length == 50
+    assert DEFAULT_WEIGHTS.stat().st_size < 8 * 2**20  # a few MB
+    m = _gap_mask(len(windows))
+    res = filler.fill(_batch(windows, m))
+    assert np.isfinite(res.layouts).all()
+    np.testing.assert_array_equal(res.layouts[m], windows.layouts[m])

@@ -175,3 +175,15 @@ def test_ddim_eta_is_stochastic_and_seeded() -> None:
         DDIMScheduler(100, eta=2.0)
     with pytest.raises(ValueError, match="DDIM steps"):
         s.set_timesteps(101)
+
+
+def test_bound_denoiser_equals_the_module() -> None:
+    torch.manual_seed(0)
+    model = LTrajDiff(LTrajDiffConfig(**{**SMALL, "n_dec_layers": 2})).eval()
+    y, k = torch.randn(3, 20, 5), torch.tensor([0, 17, 49])
+    mem = torch.randn(3, 21, 16)
+    fast = model.denoiser.bind(mem)
+    torch.testing.assert_close(fast(y, k), model.denoise(y, k, mem), atol=1e-5, rtol=1e-5)
+    model.train()
+    with pytest.raises(RuntimeError, match="inference"):
+        model.denoiser.bind(mem)

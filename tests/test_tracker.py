@@ -9,6 +9,7 @@ import pytest
 from trackfuse.association.assignment import linear_assignment
 
 from trackfuse import boxes as bx
+from trackfuse.infill import InfillBatch, Infiller, InfillResult
 from trackfuse.infillers import LinearInfiller
 from trackfuse.tracker import (
     FrameTracks,
@@ -320,6 +321,18 @@ class RangeRule:
         return out
 
 
+class Recording(Infiller):
+    """A real filler that also keeps the batches it was given."""
+
+    def __init__(self, inner: Infiller) -> None:
+        self.inner = inner
+        self.batches: list[InfillBatch] = []
+
+    def fill(self, batch: InfillBatch) -> InfillResult:
+        self.batches.append(batch)
+        return self.inner.fill(batch)
+
+
 def _phones(t: float, ranges: list[float]) -> PhoneFrame:
     p = len(ranges)
     ftm = np.column_stack([ranges, np.full(p, 0.3)])
@@ -341,7 +354,12 @@ def test_identity_hook_assigns_phones_and_reidentifies_after_removal() -> None:
     # The new track (born at frame 41) was re-identified as track 1 through its phone.
     assert outs[-1].ids.tolist() == [1]
     assert outs[-1].phone_ids.tolist() == ["p0"]
-    (track,) = trk.finalize(LinearInfiller(max_gap_s=5.0))
+    recorder = Recording(LinearInfiller(max_gap_s=5.0))
+    (track,) = trk.finalize(recorder)
+    assert len(recorder.batches) == 1  # one batched call for all gaps
+    batch = recorder.batches[0]
+    assert batch.phone is not None and batch.phone.shape[:2] == batch.mask.shape
+    np.testing.assert_allclose(batch.phone[0, :, 19], 5.0)  # p0's FTM range, every frame
     assert track.track_id == 1 and track.phone_id == "p0"
     assert track.frames.tolist() == list(range(1, 61))
     # The 3 s gap (Kalman frames while lost, nothing once removed) is filled as predicted.
@@ -364,3 +382,22 @@ def test_hook_mapping_errors_are_loud() -> None:
         for k in range(20):
             hidden = 3 <= k < 8
             trk.update(dets() if hidden else dets((walker(k), 0.9)), _phones(k / FPS, [5.0]))
+
+
+def test_filled_frames_get_their_state_from_the_filled_box() -> None:
+    # keep_trailing_lost keeps the Kalman frames after the person walks out on the right;
+    # linear extrapolation then fills them, and those beyond the edge are out_of_view.
+    trk = make(track_buffer_s=3.0, keep_trailing_lost=True)
+    for k in range(15):
+        trk.update(dets((box(450 + 10 * k, w=40), 0.9)))  # 100 px/s, last seen at x = 590
+    for _ in range(10):
+        trk.update(dets())
+    (track,) = trk.finalize(LinearInfiller(extrapolate=True, max_extrapolate_s=2.0))
+    tail = slice(15, 25)
+    assert (track.source[tail] == Source.PREDICTED).all()
+    cx = track.layouts[tail, 0]
+    np.testing.assert_allclose(cx, 590 + 10 * np.arange(1, 11), atol=0.5)  # filtered boxes
+    inside = (np.minimum(cx + 20, W) - np.maximum(cx - 20, 0)).clip(0) / 40.0
+    expected = np.where(inside < 0.5, State.OUT_OF_VIEW, State.OCCLUDED)
+    np.testing.assert_array_equal(track.state[tail], expected)
+    assert (expected == State.OUT_OF_VIEW).any() and (expected == State.OCCLUDED).any()

@@ -25,6 +25,7 @@ filterpy is the reference (DESIGN.md): `ReferenceFilter` runs the same model thr
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -245,22 +246,34 @@ _VEL = np.zeros((DIM_X, DIM_X))
 _VEL[np.arange(DIM_Z) + DIM_Z, np.arange(DIM_Z)] = 1.0  # x' = x @ (I + dt _VEL): pos += dt vel
 
 
+@functools.lru_cache(maxsize=64)
+def _factored_step(dt: float, proc_pos: float, proc_vel: float) -> tuple[F64, F64, F64]:
+    """(F (8, 8) acting on row states, A (3, 3), q (1, 3, 1)) for one dt: regular frame
+    rates reuse them every frame."""
+    f = np.eye(DIM_X) + dt * _VEL
+    a = np.array([[1.0, 2.0 * dt, dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    q = np.array([proc_pos**2 * dt, 0.0, proc_vel**2 * dt]).reshape(1, 3, 1)
+    for arr in (f, a, q):
+        arr.flags.writeable = False
+    return f, a, q
+
+
 def predict_factored(mean: F64, cov: F64, dt: float, noise: KalmanNoise) -> tuple[F64, F64]:
     """`predict` for factored covariances (N, 3, 4), one dt (seconds) for all tracks.
 
-    Per coordinate, [pxx, pxv, pvv]' = A [pxx, pxv, pvv] + [qp, 0, qv] with
+    Per coordinate, [pxx, pxv, pvv]' = A [pxx, pxv, pvv] + [qp, 0, qv] s^2 with
     A = [[1, 2 dt, dt^2], [0, 1, dt], [0, 0, 1]]: the blocks of F P F' + Q.
     """
     d = float(dt)
     if not d >= 0 or d == np.inf:  # also rejects NaN
         raise ValueError(f"dt must be finite seconds >= 0, got {dt}")
+    f, a, q = _factored_step(d, noise.proc_pos, noise.proc_vel)
     s2 = mean.take(_SIZE4, axis=1)  # (N, 4) [w, h, w, h] before the step
     s2 *= s2
     np.maximum(s2, MIN_SIZE_PX**2, out=s2)
-    new_mean = mean @ (np.eye(DIM_X) + d * _VEL)  # x = F x
-    a = np.array([[1.0, 2.0 * d, d * d], [0.0, 1.0, d], [0.0, 0.0, 1.0]])
-    q = np.array([noise.proc_pos**2 * d, 0.0, noise.proc_vel**2 * d])
-    new_cov = a @ cov + q[None, :, None] * s2[:, None, :]  # P = F P F' + Q
+    new_mean = mean @ f  # x = F x
+    new_cov = a @ cov  # F P F'
+    new_cov += q * s2[:, None, :]  # + Q
     return new_mean, new_cov
 
 

@@ -423,7 +423,9 @@ class Pipeline:
         k = self.frame + 1
         dets = self._detect(frame_or_detections, k)
         if phone_readings is not None and not isinstance(phone_readings, PhoneFrame):
-            raise TypeError(f"phone_readings must be a PhoneFrame or None, got {type(phone_readings)}")
+            raise TypeError(
+                f"phone_readings must be a PhoneFrame or None, got {type(phone_readings)}"
+            )
         ft = self.tracker.update(dets, phone_readings, t)
         self.frame = k
         tk = float(ft.t)
@@ -496,9 +498,12 @@ class Pipeline:
                 out.append(base)
                 continue
             rows = [ext[f] for f in extra]
-            sp_base = base.spread if base.spread is not None else np.where(
-                (base.source == Source.DETECTED)[:, None], 0.0, np.nan
-            ) * np.ones((len(base), 5))
+            sp_base = (
+                base.spread
+                if base.spread is not None
+                else np.where((base.source == Source.DETECTED)[:, None], 0.0, np.nan)
+                * np.ones((len(base), 5))
+            )
             frames = np.r_[base.frames, extra]
             order = np.argsort(frames, kind="stable")
             out.append(
@@ -523,7 +528,11 @@ class Pipeline:
         return out
 
     def run(
-        self, sequence: Any, *, progress: bool = False, max_frames: int | None = None  # noqa: ANN401
+        self,
+        sequence: Any,
+        *,
+        progress: bool = False,
+        max_frames: int | None = None,  # noqa: ANN401
     ) -> list[Track]:
         """Track a whole sequence folder (a path or an open `trackfuse.datasets.Sequence`):
         detections from the detector (frames read only when it needs them), phones from

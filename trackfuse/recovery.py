@@ -515,7 +515,9 @@ def run_recovery(
             groups.setdefault(f"sim {preset}", []).append(f)
     if mot17 is not None:
         root = Path(mot17)
-        srcs = sorted(p for p in root.rglob("seqinfo.ini") if (p.parent / "gt" / "gt.txt").is_file())
+        srcs = sorted(
+            p for p in root.rglob("seqinfo.ini") if (p.parent / "gt" / "gt.txt").is_file()
+        )
         srcs = srcs[:max_seqs] if max_seqs else srcs
         if not srcs:
             raise FileNotFoundError(f"{root}: no MOT17 sequence with gt/gt.txt")
@@ -564,15 +566,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--n-sim", type=_non_negative, default=3,
-                   help="simulated test scenes, presets cycling campus/street/crowd (default 3)")
+    p.add_argument(
+        "--n-sim",
+        type=_non_negative,
+        default=3,
+        help="simulated test scenes, presets cycling campus/street/crowd (default 3)",
+    )
     p.add_argument("--frames", type=_positive, default=600, help="frames per simulated scene")
     default_mot = Path(__file__).resolve().parents[2] / "shared" / "data" / "MOT17"
-    p.add_argument("--mot17", default=str(default_mot),
-                   help="MOT17 folder with gt (default %(default)s; 'none' to skip)")
+    p.add_argument(
+        "--mot17",
+        default=str(default_mot),
+        help="MOT17 folder with gt (default %(default)s; 'none' to skip)",
+    )
     p.add_argument("--max-seqs", type=_positive, default=None, help="at most N MOT17 sequences")
-    p.add_argument("--checkpoint", action="append", default=[], metavar="NAME=PATH",
-                   help="an extra learned infiller row (repeatable)")
+    p.add_argument(
+        "--checkpoint",
+        action="append",
+        default=[],
+        metavar="NAME=PATH",
+        help="an extra learned infiller row (repeatable)",
+    )
     p.add_argument("--seed", type=_non_negative, default=0)
     p.set_defaults(handler=_run)  # fmt: skip
 

@@ -228,11 +228,10 @@ class TrackerConfig:
             raise ValueError("TrackerConfig.noise must be a trackfuse.kalman.KalmanNoise")
 
 
-@dataclass(frozen=True, eq=False)
 class FrameTracks:
     """The tracker's output for one frame: every confirmed track that is not removed.
 
-    Attributes:
+    Attributes (read-only arrays):
         frame: frame number (1-based, counts update() calls). t: seconds.
         ids: (K,) int64 track ids.
         boxes: (K, 4) xyxy pixels (observed: filtered or detection box; hidden: prediction).
@@ -240,19 +239,52 @@ class FrameTracks:
         states: (K,) int8 `State` codes. sources: (K,) int8 `Source` codes.
         scores: (K,) the matched detection's score, else the last one.
         phone_ids: (K,) object array of str, '' where no phone is matched.
+
+    Built from the tracker's per-frame arrays and a row selection, which is applied on first
+    access of each attribute (a caller that reads nothing costs the tracker nothing).
     """
 
-    frame: int
-    t: float
-    ids: I64
-    layouts: F64
-    states: NDArray[np.int8]
-    sources: NDArray[np.int8]
-    scores: F64
-    phone_ids: NDArray[np.object_]
+    __slots__ = ("frame", "t", "_rows", "_raw", "_cache")
+    _FIELDS = ("ids", "layouts", "states", "sources", "scores", "phone_ids")
+
+    def __init__(
+        self,
+        frame: int,
+        t: float,
+        ids: I64,
+        layouts: F64,
+        states: NDArray[np.int8],
+        sources: NDArray[np.int8],
+        scores: F64,
+        phone_ids: NDArray[np.object_],
+        rows: NDArray | slice | None = None,
+    ) -> None:
+        self.frame = int(frame)
+        self.t = float(t)
+        self._raw = (ids, layouts, states, sources, scores, phone_ids)
+        self._rows = rows
+        self._cache: dict[str, NDArray] = {}
+
+    def _get(self, k: int) -> NDArray:
+        name = self._FIELDS[k]
+        out = self._cache.get(name)
+        if out is None:
+            out = self._raw[k] if self._rows is None else self._raw[k][self._rows]
+            self._cache[name] = out
+        return out
+
+    ids = property(lambda self: self._get(0), doc="(K,) int64 track ids")
+    layouts = property(lambda self: self._get(1), doc="(K, 5) [cx, cy, w, h, depth]")
+    states = property(lambda self: self._get(2), doc="(K,) int8 State codes")
+    sources = property(lambda self: self._get(3), doc="(K,) int8 Source codes")
+    scores = property(lambda self: self._get(4), doc="(K,) detection scores")
+    phone_ids = property(lambda self: self._get(5), doc="(K,) phone ids, '' for none")
 
     def __len__(self) -> int:
         return len(self.ids)
+
+    def __repr__(self) -> str:
+        return f"FrameTracks(frame={self.frame}, t={self.t}, ids={self.ids.tolist()})"
 
     @property
     def boxes(self) -> F64:
@@ -261,15 +293,9 @@ class FrameTracks:
 
     def __getitem__(self, index: NDArray | slice) -> FrameTracks:
         return FrameTracks(
-            self.frame,
-            self.t,
-            self.ids[index],
-            self.layouts[index],
-            self.states[index],
-            self.sources[index],
-            self.scores[index],
-            self.phone_ids[index],
-        )
+            self.frame, self.t, self.ids, self.layouts, self.states, self.sources,
+            self.scores, self.phone_ids, rows=index,
+        )  # fmt: skip
 
     @property
     def observed(self) -> FrameTracks:
@@ -374,7 +400,7 @@ _ARRAYS = (
     "_reid_done",
     "_obs_box",
     "_cur_det",
-    "_hidden",
+    "_state",
 )
 
 
@@ -450,7 +476,7 @@ class Tracker:
         self._reid_done = np.zeros(0, bool)
         self._obs_box = np.zeros((0, 4))  # last observed [cx, cy, w, h] (for candidates)
         self._cur_det = np.zeros(0, np.int64)  # this frame's matched detection, -1 if none
-        self._hidden = np.zeros(0, bool)  # unmatched this frame
+        self._state = np.zeros(0, np.int8)  # State code this frame (observed/occluded/out)
         self._n_tentative = 0
 
     def _keep(self, keep: NDArray[np.bool_]) -> None:
@@ -523,13 +549,14 @@ class Tracker:
         tentative = status == _TENTATIVE if has_tent else None
         if n:
             self._mean, self._cov = kf.predict_factored(self._mean, self._cov, dt, cfg.noise)
-            np.maximum(self._mean[:, 2:4], kf.MIN_SIZE_PX, out=self._mean[:, 2:4])
-        if n and n_det:
             box = self._mean[:, :4]
-            t_xyxy = np.empty((n, 4))
+            np.maximum(box[:, 2:], kf.MIN_SIZE_PX, out=box[:, 2:])
+            t_xyxy = np.empty((n, 4))  # predicted boxes (also the hidden tracks' final boxes)
             t_xyxy[:, :2] = box[:, :2] - 0.5 * box[:, 2:]
             t_xyxy[:, 2:] = t_xyxy[:, :2] + box[:, 2:]
-            iou = _iou(t_xyxy, box[:, 2] * box[:, 3], det_xyxy, det_area)  # (n, D)
+            t_area = box[:, 2] * box[:, 3]
+        if n and n_det:
+            iou = _iou(t_xyxy, t_area, det_xyxy, det_area)  # (n, D)
             fused = iou * det_score if cfg.fuse_score else iou
             n_high = np.count_nonzero(high)
             all_high = n_high == n_det
@@ -554,7 +581,7 @@ class Tracker:
                     matched[r] = c
                     used[c] = True
             # 5. Stage 3: tentative tracks vs the remaining high detections.
-            free_high = high & ~used
+            free_high = high & ~used if has_tent else None
             if has_tent and np.count_nonzero(free_high):
                 cost = 1.0 - fused
                 cost[~tentative] = np.inf
@@ -573,7 +600,8 @@ class Tracker:
             self._mean[sel], self._cov[sel] = kf.update_factored(
                 self._mean[sel], self._cov[sel], z, cfg.noise
             )
-            self._hits[sel] += 1
+            if has_tent:  # hits only matter until confirmation
+                self._hits[sel] += 1
             self._last_t[sel] = t
             self._last_frame[sel] = frame
             self._score[sel] = det_score[j]
@@ -587,10 +615,18 @@ class Tracker:
         # tracks stay tentative until min_hits observations; unmatched ones are removed.
         if n:
             new_status = np.full(n, _TRACKED, np.int8)
+            state = np.zeros(n, np.int8)
             if n_hit < n:
                 miss = hidden.nonzero()[0]
                 self._mean[miss, 6:] = 0.0
                 new_status[miss] = _LOST
+                state[miss] = _OCCLUDED
+                if self._image_wh is not None:  # out of view: mostly outside the image
+                    inside = np.minimum(t_xyxy[miss, 2:], self._image_wh)
+                    inside -= np.maximum(t_xyxy[miss, :2], 0.0)
+                    np.maximum(inside, 0.0, out=inside)
+                    frac = inside[:, 0] * inside[:, 1] / t_area[miss]
+                    state[miss[frac < cfg.out_of_view_fraction]] = _OUT
             drop = self._last_t < t - cfg.track_buffer_s  # 7. lost past the buffer
             if has_tent:
                 wait = tentative & ~hidden & (self._hits < cfg.min_hits)
@@ -605,7 +641,7 @@ class Tracker:
             else:
                 expired = drop
             self._status = new_status
-            self._hidden = hidden
+            self._state = state
             self._cur_det = matched
             if np.count_nonzero(drop):
                 if np.count_nonzero(expired):
@@ -663,27 +699,28 @@ class Tracker:
             "_reid_done": np.zeros(k, bool),
             "_obs_box": cxcywh,
             "_cur_det": det_rows.astype(np.int64),
-            "_hidden": np.zeros(k, bool),
+            "_state": np.zeros(k, np.int8),
         }
         for name in _ARRAYS:
             setattr(self, name, np.concatenate([getattr(self, name), new[name]]))
 
     def _update_depth(self, rows: I64, depth: F64, t: float) -> None:
-        ok = np.isfinite(depth)
-        rows, depth = rows[ok], depth[ok]
+        """Exponential averages of depth and of its rate for the matched `rows` (NaN: none)."""
+        ok = ~np.isnan(depth)
+        if np.count_nonzero(ok) < len(ok):
+            rows, depth = rows[ok], depth[ok]
         a = self.config.depth_smoothing
         old = self._depth[rows]
-        known = np.isfinite(old)
-        new = np.where(known, (1 - a) * old + a * depth, depth)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            dt = t - self._depth_t[rows]
-            rate = np.where(known & (dt > 0), (new - old) / dt, np.nan)
+        new = old + a * (depth - old)  # NaN where the track had no depth yet
+        first = np.isnan(new)
+        new[first] = depth[first]
+        # Rate: (new - old) / dt, averaged the same way; dt >= 1 us so t repeats stay finite.
+        rate = (new - old) / np.maximum(t - self._depth_t[rows], 1e-6)
         prev = self._depth_rate[rows]
-        self._depth_rate[rows] = np.where(
-            np.isfinite(prev) & np.isfinite(rate),
-            (1 - a) * prev + a * rate,
-            np.where(np.isfinite(rate), rate, prev),
-        )
+        avg = prev + a * (rate - prev)
+        fresh = np.isnan(avg)
+        avg[fresh] = rate[fresh]
+        self._depth_rate[rows] = avg
         self._depth[rows] = new
         self._depth_t[rows] = t
 
@@ -707,7 +744,8 @@ class Tracker:
 
     def _frame_output(self, det_cxcywh: F64) -> tuple[tuple, FrameTracks]:
         """(history record of all active tracks, FrameTracks of the confirmed ones)."""
-        hidden = self._hidden
+        state = self._state
+        hidden = state != _OBSERVED
         cxcywh = self._mean[:, :4]
         if self.config.observed_box == "detection":
             cxcywh = cxcywh.copy()
@@ -716,27 +754,15 @@ class Tracker:
         layouts = np.empty((len(cxcywh), 5))
         layouts[:, :4] = cxcywh
         layouts[:, 4] = self._depth
-        state = hidden.astype(np.int8)  # observed 0, occluded 1 (asserted at import)
-        if self.image_size is not None and np.count_nonzero(hidden):
-            rows = hidden.nonzero()[0]
-            frac = self._inside_fraction(cxcywh[rows])
-            state[rows[frac < self.config.out_of_view_fraction]] = _OUT
-        source = hidden.view(np.int8)  # detected 0, kalman 1 (a read-only view)
+        source = hidden.view(np.int8)  # detected 0, kalman 1 (asserted at import)
         source.flags.writeable = False
         record = (self._ids.copy(), layouts, state, self._score.copy())
         for arr in record:  # shared with FrameTracks below: the history must not change
             arr.flags.writeable = False
-        if self._n_tentative == 0:
-            ft = FrameTracks(
-                self.frame, float(self.t), record[0], layouts, state, source, record[3],
-                self._phone.copy(),
-            )  # fmt: skip
-        else:
-            show = self._status != _TENTATIVE
-            ft = FrameTracks(
-                self.frame, float(self.t), record[0][show], layouts[show], state[show],
-                source[show], record[3][show], self._phone[show],
-            )  # fmt: skip
+        ft = FrameTracks(
+            self.frame, self.t, record[0], layouts, state, source, record[3],
+            self._phone.copy(), rows=None if self._n_tentative == 0 else self._status != _TENTATIVE,
+        )  # fmt: skip
         return record, ft
 
     def _inside_fraction(self, cxcywh: F64) -> F64:
@@ -1014,7 +1040,7 @@ class Tracker:
                 p["source"][good] = Source.PREDICTED
                 st = np.full(good.sum(), State.OCCLUDED, np.int8)
                 if self.image_size is not None:
-                    frac = self._inside_fraction(bx.layout_to_xyxy(new_lay))
+                    frac = self._inside_fraction(new_lay[:, :4])
                     st[frac < self.config.out_of_view_fraction] = State.OUT_OF_VIEW
                 p["state"][good] = st
             if spread is not None:

@@ -114,7 +114,9 @@ def compare(
         try:
             r = run_config(seq_dir, RunConfig(name, phones, infill), checkpoint=checkpoint)
         except FileNotFoundError as exc:
-            print(f"{name}: not run: {exc} (train one with `trackfuse train`, or pass --checkpoint)")
+            print(
+                f"{name}: not run: {exc} (train one with `trackfuse train`, or pass --checkpoint)"
+            )
             rows.append({"name": name, "skipped": f"no checkpoint ({exc})"})
             continue
         r["name"] = name
