@@ -36,6 +36,8 @@ def linear_assignment(
     rows, cols = linear_sum_assignment(work)
     keep = allowed[rows, cols]
     matches = np.stack([rows[keep], cols[keep]], axis=1).astype(np.int64)
-    un_rows = np.setdiff1d(np.arange(n), matches[:, 0])
-    un_cols = np.setdiff1d(np.arange(m), matches[:, 1])
-    return matches, un_rows, un_cols
+    row_free = np.ones(n, dtype=bool)
+    row_free[matches[:, 0]] = False
+    col_free = np.ones(m, dtype=bool)
+    col_free[matches[:, 1]] = False
+    return matches, np.flatnonzero(row_free), np.flatnonzero(col_free)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
 from trackfuse.association.imu_features import wrap_angle
 
 F64 = NDArray[np.float64]

@@ -32,11 +32,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
 from trackfuse.association import costs as C
 from trackfuse.association import geometry as geo
 from trackfuse.association import imu_features as imf
 from trackfuse.association.assignment import linear_assignment
-
 from trackfuse.channels import N_FTM, N_IMU
 from trackfuse.types import PhoneFrame, State
 
@@ -63,9 +63,11 @@ class MatcherConfig:
             gives fewer wrong matches and a later first match.
         hysteresis: evidence bonus for the pair already matched; another track must beat it
             by this much to take the phone. Raising it means fewer flips, slower correction.
-        gate_cost: a pair whose current window's combined mean loss exceeds this (with at
-            least `gate_min_frames` weighted frames of evidence) may not pair this frame, whatever its
-            history. Lowering it releases wrong pairs faster but lets noise break true ones.
+        gate_cost: a pair whose current window's mean range loss exceeds this (with at least
+            `gate_min_frames` frames of range evidence; 3.0 is about 4.4 sigma with the
+            default loss scale) may not pair this frame, whatever its history. Lowering it
+            releases wrong pairs (a tracker's identity swap) faster but lets noise break
+            true ones.
         gate_min_frames: see gate_cost.
         reid_score: evidence a new track needs for `reidentify` to hand it a lost track's id.
         distinct_margin: a new pair must lead the runner-up track for that phone, and the
@@ -284,6 +286,7 @@ class PhoneMatcher:
         # Tracks that vanished while holding a phone keep their claim (with decaying evidence)
         # until another track out-evidences them: a hidden person's phone is not up for grabs.
         self._absent_holders: dict[int, str] = {}
+        self._range_term: C.TermCost | None = None  # this frame's range term (for the gate)
         self._last_t: float | None = None
 
     # -- public ---------------------------------------------------------------------------
@@ -616,6 +619,7 @@ class PhoneMatcher:
                 tr_turn[:, m:] = imf.wrap_angle(heading[:, m:] - heading[:, :-m])
                 ph_turn = imf.phone_heading_change(imu, times, m)
                 terms["turn"] = C.turn_cost(tr_turn[:, win], ph_turn[:, win], speed[:, win])
+        self._range_term = terms.get("range")
         return C.combine_costs(terms, cfg.weights, {**C.NULL_COSTS, "range": cfg.null_range})
 
     def _assign(
@@ -642,8 +646,9 @@ class PhoneMatcher:
         support = ev + cfg.hysteresis * current
         cost = -support
         cost[ev == 0.0] = np.nan  # never any evidence: may not pair
-        if combined is not None:
-            gated = (combined.cost > cfg.gate_cost) & (combined.evidence >= cfg.gate_min_frames)
+        rt = self._range_term if combined is not None else None
+        if rt is not None:
+            gated = (rt.cost > cfg.gate_cost) & (rt.count >= cfg.gate_min_frames)
             cost[:n_live][gated] = np.nan
         # A new pair must stand out: lead the runner-up track for its phone and the runner-up
         # phone for its track by distinct_margin (only positive evidence competes).

@@ -6,8 +6,9 @@ DIR/bench.md.
     / IDF1 per sequence and combined (trackfuse.metrics, TrackEval-equal HOTA). Every tracker
     gets the same input and the same post-process: ByteTrack-style linear interpolation of
     gaps of at most 20 frames (`interpolate_tracks`). Detection scores: the Faster R-CNN
-    ones are already 0-1; the public (ACF) ones run from about -1 to 140 and are divided by
-    100 and clipped to [0, 1] (`--public-scores`; the same input for every tracker).
+    ones are already 0-1; the public (ACF) ones run from about -1 to 140 and are mapped to
+    their mid-rank within the file, as `trackfuse track` does (`--public-scores`; the same
+    input for every tracker).
 (b) Tracker-only milliseconds per frame (median of the update() calls; the lowest of
     --repeats interleaved runs) against boxes per frame, on detections derived from MOT17-04's
     ground truth (people rows, ids subsampled to reach each density, seeded 2-px jitter,
@@ -78,15 +79,20 @@ def interpolate_tracks(
     )
 
 
-SCORE_MAPS = ("div100", "minmax", "clip")
+SCORE_MAPS = ("rank", "div100", "minmax", "clip")
 
 
 def map_scores(scores: np.ndarray, how: str) -> np.ndarray:
-    """Public (ACF, about -1..140) detection scores -> [0, 1]: "div100" (score / 100, the
+    """Public (ACF, about -1..140) detection scores -> [0, 1]: "rank" (mid-rank within the
+    file, what `trackfuse track` does by default), "div100" (score / 100, the
     nominal 0-100 scale, clipped), "minmax" (per sequence), "clip" (raw, clipped: nearly every
     box becomes high-score)."""
     s = np.asarray(scores, dtype=np.float64)
-    if how == "div100":
+    if how == "rank":
+        from trackfuse.detectors.files import rank_scores
+
+        s = rank_scores(s)(s)
+    elif how == "div100":
         s = s / 100.0
     elif how == "minmax" and len(s):
         lo, hi = s.min(), s.max()
@@ -168,7 +174,7 @@ def run_peer(
 
 # ------------------------------------------------------------------------------ (a) accuracy
 def accuracy(
-    trackers: list[str], python: Path | None, quick: bool, public_scores: str = "div100"
+    trackers: list[str], python: Path | None, quick: bool, public_scores: str = "rank"
 ) -> dict:
     from trackfuse.datasets import Sequence
     from trackfuse.metrics import combine, evaluate_sequence
@@ -366,8 +372,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--public-scores",
         choices=SCORE_MAPS,
-        default="div100",
-        help="mapping of MOT15 public detection scores to [0, 1] (default div100)",
+        default="rank",
+        help="mapping of MOT15 public detection scores to [0, 1], the same for every tracker "
+        "(default rank: what `trackfuse track` does)",
     )
     ap.add_argument("--peers-python", type=Path, default=PEERS_PYTHON,
                     help="python of the peers' venv (benchmarks/setup_peers.sh)")  # fmt: skip

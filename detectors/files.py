@@ -8,6 +8,7 @@ by frame through the `Detector` protocol.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,24 @@ from trackfuse.datasets import DetectionTable, Sequence, read_det
 from trackfuse.types import Detections
 
 __all__ = ["FileDetector"]
+
+
+def rank_scores(all_scores: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """A map from detection scores to their mid-rank among `all_scores` (N,), in (0, 1).
+
+    Detection files on another scale (MOT15's public ACF scores run about -1..140) are mapped
+    so that the tracker's thresholds (high 0.5, new-track 0.8) mean "the top half" and "the
+    top fifth" of that file's boxes. Used by `trackfuse track` and the benchmark alike.
+    """
+    ref = np.sort(np.asarray(all_scores, dtype=np.float64))
+    n = max(len(ref), 1)
+
+    def norm(s: np.ndarray) -> np.ndarray:
+        lo = np.searchsorted(ref, s, side="left")
+        hi = np.searchsorted(ref, s, side="right")
+        return (lo + hi) / (2.0 * n)
+
+    return norm
 
 
 class FileDetector:

@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from trackfuse.association.matcher import PhoneMatcher
 
 from trackfuse import datasets as ds
+from trackfuse.association.matcher import PhoneMatcher
 from trackfuse.infillers import LinearInfiller
 from trackfuse.pipeline import Pipeline, PipelineConfig
 from trackfuse.tracker import Tracker

@@ -13,6 +13,22 @@ ones dashed, predicted spans with their spread, phone ids in the labels).
 Without phone logs it runs camera-only (detector + tracker + gap filler). A sequence folder
 (with seqinfo.ini) may be given instead of a video: its own det/det.txt and phones are used
 (`trackfuse.pipeline.track_sequence`).
+
+Two runs to try:
+
+    # a simulated campus scene: its rendered video and phone logs, MOG2 on the pixels
+    trackfuse simulate runs/campus --preset campus --seed 0 --frames 300
+    python examples/track_video_with_phones.py runs/campus/video.mp4 --fps 10 \
+        --imu runs/campus/phones/imu.csv --wifi runs/campus/phones/wifi.csv --out runs/ex-sim
+
+    # a real street video with OpenCV's HOG people detector (no phones there)
+    python examples/track_video_with_phones.py \
+        ../shared/data/videos/oxford_towncentre_clip_302f.mp4 --detector hog --out runs/ex-hog
+
+The second shows the camera half only: HOG boxes tracked with ids that survive short
+misses (linear filling up to 1 s), no phone ids and no phone-driven extensions; measured on
+its first 60 frames: 9 tracks, no detector failures, about 2 frames/s on 2 busy cores (HOG
+dominates the time).
 """
 
 from __future__ import annotations
@@ -24,10 +40,11 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from trackfuse.association.matcher import PhoneMatcher
-from trackfuse.detectors.factory import make_detector
 
 from trackfuse import datasets as ds
+from trackfuse.association.matcher import PhoneMatcher
+from trackfuse.detectors.depth import ChainedDepth, GroundPlaneDepth, HeightPriorDepth, WithDepth
+from trackfuse.detectors.factory import make_detector
 from trackfuse.draw import render_video
 from trackfuse.pipeline import Pipeline, PipelineConfig, load_infiller, track_sequence
 from trackfuse.tracker import Tracker
@@ -85,9 +102,15 @@ def track_video(
     fps: float | None = None,
     lag: int = 10,
     max_frames: int | None = None,
+    camera: str | Path | None = None,
 ) -> dict:
     """Track `source` (video or image folder) with optional phone logs; write tracks and the
-    annotated video under `out`. Returns a summary dict."""
+    annotated video under `out`. Returns a summary dict.
+
+    Depth per detection (the phone matcher compares it with the FTM range) comes from the
+    camera: `camera` (a camera.json; default: one beside the video, if any) gives the ground
+    plane and the focal length, else the default camera (fx = image width) and a 1.7 m
+    person-height prior, a rough guess."""
     source, out = Path(source), Path(out)
     if (source / "seqinfo.ini").is_file():
         det = "file" if detector == "mog2" and (source / "det" / "det.txt").is_file() else detector
@@ -104,12 +127,17 @@ def track_video(
             ds.read_wifi(wifi) if wifi is not None else None,
         )
     series = stream.on_frames(times) if stream is not None and len(stream) else None
+    cam_path = Path(camera) if camera is not None else source.parent / "camera.json"
+    cam = ds.read_camera(cam_path) if cam_path.is_file() else ds.CameraModel.default(*size)
+    depth: list = [HeightPriorDepth(cam)]
+    if cam.height_m:
+        depth.insert(0, GroundPlaneDepth(cam, image_height=size[1]))
+    det = WithDepth(make_detector(detector, None), ChainedDepth(depth))
     matcher = None
     if series is not None:
-        matcher = PhoneMatcher(camera=ds.CameraModel.default(*size), image_size=size,
-                               frame_rate=rate)  # fmt: skip
+        matcher = PhoneMatcher(camera=cam, image_size=size, frame_rate=rate)
     pipe = Pipeline(
-        make_detector(detector, None),
+        det,
         Tracker(image_size=size, frame_rate=rate),
         matcher,
         load_infiller(infill, max_gap_s=10.0 if matcher else 1.0),
@@ -150,9 +178,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fps", type=float, default=None, help="frame rate (default: the video's)")
     p.add_argument("--lag", type=int, default=10, help="online lag, frames")
     p.add_argument("--max-frames", type=int, default=None)
+    p.add_argument("--camera", default=None, help="camera.json (default: beside the video)")
     a = p.parse_args(argv)
     info = track_video(a.source, a.out, imu=a.imu, wifi=a.wifi, detector=a.detector,
-                       infill=a.infill, fps=a.fps, lag=a.lag, max_frames=a.max_frames)  # fmt: skip
+                       infill=a.infill, fps=a.fps, lag=a.lag, max_frames=a.max_frames,
+                       camera=a.camera)  # fmt: skip
     print(info)
     return 0
 

@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
+
 import trackfuse.association.geometry as geo
 from trackfuse.association.geometry import (
     PinholeCamera,

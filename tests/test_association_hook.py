@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 from test_association_matcher import CAM, FPS, synth_scene
-from trackfuse.association.matcher import MatcherConfig, PhoneMatcher
 
 from trackfuse import boxes as bx
+from trackfuse.association.matcher import MatcherConfig, PhoneMatcher
 from trackfuse.tracker import IdentityHook, Tracker, TrackerConfig
 from trackfuse.types import Detections
 

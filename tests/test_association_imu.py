@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from test_association_matcher import _quat_from_matrix, _rot_z, random_rotation
+
 from trackfuse.association import imu_features as imf
 
 G = 9.80665

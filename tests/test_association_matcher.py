@@ -9,9 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+
 from trackfuse.association.geometry import PinholeCamera
 from trackfuse.association.matcher import MatcherConfig, PhoneMatcher, phone_frame_from_arrays
-
 from trackfuse.types import PhoneFrame, State
 
 CAM = PinholeCamera(fx=1000.0, fy=1000.0, cx=640.0, cy=360.0, height_m=3.0, pitch_deg=8.0)
@@ -453,3 +453,22 @@ def test_hidden_owner_keeps_its_phone_from_a_lookalike():
             assert m.evidence(2, "phone00") > m.config.accept_score
     assert stolen == 0
     assert m.assignment == {1: "phone00"}  # back under its id, it has its phone again
+
+
+def test_gate_releases_a_phone_when_the_track_jumps_to_someone_far_away():
+    # a tracker identity swap onto a person 8 m further: the phone must leave within ~1 s
+    # (the window's mean loss crosses gate_cost), not wait for the evidence to decay
+    scene = synth_scene(n_people=1, seconds=20, seed=14)
+    scene.visible[:] = True
+    m = PhoneMatcher(MatcherConfig(), camera=CAM, image_size=(1280, 720), frame_rate=FPS)
+    released_at = None
+    for k in range(len(scene.t)):
+        lay = scene.layouts[:, k].copy()
+        if k >= 100:
+            lay[:, 4] += 8.0
+        out = m.update(scene.t[k], [1], lay, None, scene.phone_frame(k))
+        if k == 99:
+            assert out == {1: "phone00"}
+        if k >= 100 and released_at is None and not out:
+            released_at = k
+    assert released_at is not None and released_at - 100 <= 10

@@ -33,3 +33,26 @@ def test_demo_rejects_bad_frames(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit):
         main(["demo", "--out", "x", "--frames", "0"])
     assert "positive" in capsys.readouterr().err
+
+
+def test_demo_compares_and_says_plainly_when_the_checkpoint_is_missing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    out = tmp_path / "demo"
+    missing = tmp_path / "no-such.pt"
+    rc = main(["demo", "--out", str(out), "--frames", "50", "--no-video",
+               "--checkpoint", str(missing)])  # fmt: skip
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "camera + phones + LTrajDiff: not run" in printed and "no-such.pt" in printed
+    rows = json.loads((out / "results.json").read_text())
+    assert [r["name"] for r in rows][:2] == ["camera-only + linear", "camera + phones"]
+    for r in rows[:2]:
+        assert 0.0 <= r["HOTA"] <= 1.0 and 0.0 <= r["IDF1"] <= 1.0 and r["IDSW"] >= 0
+    assert "not found" in rows[2]["skipped"]
+    md = (out / "results.md").read_text()
+    assert "not run" in md and "IDF1" in md and "targets" in md
+    assert (out / "comparison.png").stat().st_size > 1000
+    assert not (out / "preview.mp4").exists()  # --no-video

@@ -178,14 +178,37 @@ def test_extension_stops_when_the_spread_exceeds_the_bound() -> None:
 
 def test_all_hidden_spans_of_a_frame_go_in_one_call() -> None:
     counting = Counting(LinearInfiller(extrapolate=True, max_extrapolate_s=100.0))
-    pipe = _pipe(3, counting, OnePhone(), max_extend_s=100.0)
+    pipe = _pipe(3, counting, OnePhone(), max_extend_s=100.0, extension_stride=1)
     hidden = {6, 7}
     for k in range(1, 12):
         t = (k - 1) / 10
         pipe.step(_dets(k, hidden, people=3), _phones(t, ["p1", "p2", "p3"]), t)
     # frames 6, 7: three extensions each; frame 8: three closed gaps; one call per frame
-    assert counting.batches[:3] == [(3, 50), (3, 50), (3, 50)]
-    assert pipe.fill_calls == len(counting.batches) == 3
+    assert counting.batches == [(3, 50), (3, 50), (3, 50)]
+    assert pipe.fill_calls == 3
+
+
+def _extended_boxes(stride: int) -> tuple[list[np.ndarray], int]:
+    counting = Counting(LinearInfiller(extrapolate=True, max_extrapolate_s=100.0))
+    pipe = _pipe(0, counting, OnePhone(), max_extend_s=100.0, extension_stride=stride)
+    hidden = set(range(6, 20))
+    boxes = []
+    for k in range(1, 20):
+        t = (k - 1) / 10
+        r = pipe.step(_dets(k, hidden, people=2), _phones(t, ["p1", "p2"]), t)
+        boxes.append(r.boxes)
+    return boxes, pipe.fill_calls
+
+
+def test_extension_stride_predicts_ahead_with_fewer_calls() -> None:
+    every, n1 = _extended_boxes(1)
+    ahead, n5 = _extended_boxes(5)
+    assert n1 == 14 and n5 == 3  # 14 hidden frames: calls at frames 6, 11, 16
+    # linear extrapolation ahead gives the boxes a per-frame call gives
+    for a, b in zip(every, ahead):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+    with pytest.raises(ValueError, match="extension_stride"):
+        PipelineConfig(extension_stride=0)
 
 
 class Flaky:
@@ -280,9 +303,8 @@ def test_track_sequence_runs_the_pipeline_on_a_folder(scene_dir: Path, tmp_path:
 def test_phone_logs_that_end_early_and_a_short_video(scene_dir: Path, tmp_path: Path) -> None:
     import shutil
 
-    from trackfuse.association.matcher import PhoneMatcher
-
     from trackfuse import datasets as ds
+    from trackfuse.association.matcher import PhoneMatcher
 
     short = tmp_path / "short"
     shutil.copytree(scene_dir, short)
@@ -317,7 +339,9 @@ def test_phone_logs_that_end_early_and_a_short_video(scene_dir: Path, tmp_path: 
         assert (late < t.frames[t.state == State.OBSERVED].max()).all()
 
 
-def test_an_interrupted_run_leaves_the_previous_outputs_valid(scene_dir: Path, tmp_path: Path) -> None:
+def test_an_interrupted_run_leaves_the_previous_outputs_valid(
+    scene_dir: Path, tmp_path: Path
+) -> None:
     from trackfuse import datasets as ds
     from trackfuse.detectors.factory import make_detector
 

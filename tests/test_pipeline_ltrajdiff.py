@@ -67,7 +67,7 @@ def test_ltrajdiff_extensions_carry_a_spread_from_several_samples(checkpoint: Pa
     for r in ext:
         assert r.sources[0] == Source.PREDICTED
         assert np.isfinite(r.spread[0, :4]).all() and (r.spread[0, :2] > 0).all()
-    assert pipe.fill_calls == len(ext)
+    assert pipe.fill_calls == 2  # 10 hidden frames, 5 predicted per call (extension_stride)
     # the bound: a spread above 0 px stops the extension at once
     strict = Pipeline(None, Tracker(image_size=(640, 480), frame_rate=10.0), OnePhone(),
                       load_infiller(str(checkpoint), samples=4),

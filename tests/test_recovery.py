@@ -55,6 +55,11 @@ def test_hidden_iou_d_scores_predicted_frames_against_the_followed_person(tmp_pa
     off.layouts[4:7, 4] = 6.25
     val, n = hidden_iou_d(seq, [off])
     assert val == pytest.approx((1 / 3) * 0.8, rel=1e-6)
+    # a track that follows nobody (no observed box on a person) scores 0 at its predictions
+    stray = _track_of(seq, 1, 400.0, 5.0, slice(4, 7))
+    stray.layouts[:, 0] += 400.0
+    val, n = hidden_iou_d(seq, [stray, exact])
+    assert n == 6 and val == pytest.approx(0.5)
     # a track without predicted frames adds nothing
     plain = _track_of(seq, 2, 0.0, 8.0, slice(0, 0))
     assert hidden_iou_d(seq, [plain]) == (pytest.approx(np.nan, nan_ok=True), 0)

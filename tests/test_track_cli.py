@@ -17,8 +17,10 @@ FPS = 10.0
 
 
 def _write_seq(path, name: str, *, score_scale: float = 1.0, gap=(15, 20)) -> None:
-    """Two people walking; person 0 is undetected in frames gap[0]..gap[1]-1."""
+    """Two people walking; person 0 is undetected in frames gap[0]..gap[1]-1. Scores vary
+    (seeded) in [0.5, 1] x score_scale."""
     n = 40
+    rng = np.random.default_rng(7)
     frames, tlwh, scores = [], [], []
     for k in range(1, n + 1):
         for p, (x0, vx) in enumerate(((60.0, 8.0), (500.0, -6.0))):
@@ -26,7 +28,7 @@ def _write_seq(path, name: str, *, score_scale: float = 1.0, gap=(15, 20)) -> No
                 continue
             frames.append(k)
             tlwh.append([x0 + vx * k, 150.0 + 40 * p, 40.0, 100.0])
-            scores.append((0.9 - 0.05 * p) * score_scale)
+            scores.append(rng.uniform(0.5, 1.0) * score_scale)
     det = DetectionTable(np.array(frames), np.array(tlwh), np.array(scores))
     write_sequence(path, SeqInfo(name, FPS, n, 640, 480), det=det)
 
@@ -75,14 +77,39 @@ def test_several_sequences_in_parallel_and_video(tmp_path) -> None:
         cap.release()
 
 
+def test_image_detector_on_a_video_sequence(tmp_path) -> None:
+    from trackfuse.datasets import VideoWriter
+
+    seq = tmp_path / "vid"
+    n = 60
+    write_sequence(seq, SeqInfo("vid", FPS, n, 320, 240, video="video.mp4"))
+    bg = np.random.default_rng(0).integers(60, 90, (240, 320, 3), dtype=np.uint8)
+    with VideoWriter(seq / "video.mp4", FPS, (320, 240)) as w:
+        for k in range(n):  # one bright box walking right at 3 px/frame
+            img = bg.copy()
+            cv2.rectangle(img, (20 + 3 * k, 80), (45 + 3 * k, 160), (230, 230, 230), -1)
+            w.write(img)
+    run = track_sequence(seq, tmp_path / "o", detector="mog2", video=True, progress=False)
+    assert run.tracks == 1 and run.video is not None and run.video.is_file()
+    (t,) = read_tracks_csv(tmp_path / "o" / "tracks.csv")
+    late = (t.frames >= 40) & (t.state == State.OBSERVED)
+    assert late.any()
+    np.testing.assert_allclose(t.boxes[late, 0], 20 + 3 * (t.frames[late] - 1), atol=10.0)
+
+
 def test_off_scale_scores_are_ranked(tmp_path) -> None:
     norm = rank_scores(np.array([5.0, 20.0, 80.0, 80.0]))
     np.testing.assert_allclose(norm(np.array([5.0, 80.0, 100.0])), [0.125, 0.75, 1.0])
     seq = tmp_path / "walk100"
     _write_seq(seq, "walk100", score_scale=100.0)  # MOT15-style 0-100 scores
-    assert track_sequence(seq, tmp_path / "o", progress=False).tracks == 2
-    # Forced off, the raw scores (all > 1) still pass every threshold: same two tracks.
-    assert track_sequence(seq, tmp_path / "o2", score_norm="none", progress=False).tracks == 2
+    # Ranks put 40 % of these (all true) boxes below high_thresh: the low-score rescue keeps
+    # the tracks, a lost one may restart after the gap.
+    assert track_sequence(seq, tmp_path / "o", progress=False).tracks in (2, 3)
+    scores = np.loadtxt(tmp_path / "o" / "tracks.txt", delimiter=",")[:, 6]
+    assert (scores > 0).all() and (scores < 1).all()  # the tracker saw ranks in (0, 1)
+    # Forced off, off-scale scores are used raw, with a warning.
+    with pytest.warns(UserWarning, match="outside"):
+        track_sequence(seq, tmp_path / "o2", score_norm="none", progress=False)
 
 
 def test_bad_input_gives_clear_errors(tmp_path, capsys) -> None:
@@ -100,7 +127,7 @@ def test_bad_input_gives_clear_errors(tmp_path, capsys) -> None:
 # Regression gate on real data: HOTA / IDF1 of the default settings with the sequences'
 # public detections. Committed values measured with this code; a drop of more than 0.5 points
 # fails (an improvement passes and should be committed).
-GATE = {"TUD-Campus": (0.0, 0.0), "PETS09-S2L1": (0.0, 0.0)}
+GATE = {"TUD-Campus": (0.2740, 0.3714), "PETS09-S2L1": (0.4276, 0.5948)}
 
 
 @pytest.mark.parametrize("name", sorted(GATE))

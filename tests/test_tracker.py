@@ -6,12 +6,14 @@ import dataclasses
 
 import numpy as np
 import pytest
-from trackfuse.association.assignment import linear_assignment
 
 from trackfuse import boxes as bx
+from trackfuse.association.assignment import linear_assignment
 from trackfuse.infill import InfillBatch, Infiller, InfillResult
 from trackfuse.infillers import LinearInfiller
 from trackfuse.tracker import (
+    _CXCYWH_TO_XYXY,
+    _XYXY_TO_CXCYWH,
     FrameTracks,
     IdentityHook,
     ReidCandidates,
@@ -270,6 +272,14 @@ def test_fast_assignment_equals_the_shared_solver() -> None:
         assert len(set(r.tolist())) == len(r) and len(set(c.tolist())) == len(c)
         assert (cost[r, c] <= 0.8).all()
         assert cost[r, c].sum() == pytest.approx(cost[ref[:, 0], ref[:, 1]].sum())
+
+
+def test_hot_path_box_conversions_equal_trackfuse_boxes() -> None:
+    rng = np.random.default_rng(7)
+    c = np.column_stack([rng.uniform(0, 1000, (20, 2)), rng.uniform(0, 300, (20, 2))])
+    np.testing.assert_allclose(c @ _CXCYWH_TO_XYXY, bx.cxcywh_to_xyxy(c), atol=1e-9)
+    xy = bx.cxcywh_to_xyxy(c)
+    np.testing.assert_allclose(xy @ _XYXY_TO_CXCYWH, bx.xyxy_to_cxcywh(xy), atol=1e-9)
 
 
 def test_hot_path_iou_equals_boxes_iou_matrix() -> None:

@@ -240,8 +240,9 @@ def initiate_factored(boxes: ArrayLike, noise: KalmanNoise) -> tuple[F64, F64]:
 
 
 _SIZE4 = np.array([2, 3, 2, 3])  # [w, h, w, h] columns of a state or box
-_GAIN3 = np.array([0, 0, 1])  # rows of [k_pos, k_vel] that multiply [pxx, pxv, pxv]
-_COV3 = np.array([0, 1, 1])
+_TWICE = np.array([0, 1, 2, 3, 0, 1, 2, 3])  # a (N, 4) array repeated to (N, 8)
+_GAIN12 = np.r_[0:4, 0:4, 4:8]  # columns of [k_pos | k_vel] that multiply ...
+_COV12 = np.r_[0:4, 4:8, 4:8]  # ... [pxx | pxv | pxv] in the (N, 12) covariance
 _VEL = np.zeros((DIM_X, DIM_X))
 _VEL[np.arange(DIM_Z) + DIM_Z, np.arange(DIM_Z)] = 1.0  # x' = x @ (I + dt _VEL): pos += dt vel
 
@@ -278,22 +279,28 @@ def predict_factored(mean: F64, cov: F64, dt: float, noise: KalmanNoise) -> tupl
 
 
 def update_factored(mean: F64, cov: F64, boxes: ArrayLike, noise: KalmanNoise) -> tuple[F64, F64]:
-    """`update` for factored covariances (N, 3, 4) with measured boxes (N, 4)."""
+    """`update` for factored covariances (N, 3, 4) with measured boxes (N, 4).
+
+    Works on the covariance viewed as (N, 12) = [pxx | pxv | pvv] (2-D operations are
+    cheaper than 3-D broadcasts for the few tracks of a frame).
+    """
     z = np.asarray(boxes, dtype=np.float64).reshape(-1, DIM_Z)
     n = len(z)
     if n != len(mean):
         raise ValueError(f"update: {len(mean)} tracks but {n} boxes")
-    r = z.take(_SIZE4, axis=1)
-    r *= r
-    np.maximum(r, MIN_SIZE_PX**2, out=r)
-    r *= noise.meas_pos**2  # diag(R)
-    # K = P H' S^-1 with S = H P H' + R diagonal: rows [k_pos, k_vel] = [pxx, pxv] / S.
-    gain = cov[:, :2] / (cov[:, 0] + r)[:, None, :]  # (N, 2, 4)
+    c = cov.reshape(n, 3 * DIM_Z)
+    s_inv = z.take(_SIZE4, axis=1)
+    s_inv *= s_inv
+    np.maximum(s_inv, MIN_SIZE_PX**2, out=s_inv)
+    s_inv *= noise.meas_pos**2  # diag(R)
+    s_inv += c[:, :DIM_Z]  # S = H P H' + R (diagonal)
+    np.reciprocal(s_inv, out=s_inv)
+    gain = c[:, : 2 * DIM_Z] * s_inv.take(_TWICE, axis=1)  # K = P H' S^-1: [k_pos | k_vel]
     y = z - mean[:, :DIM_Z]  # y = z - H x
-    new_mean = mean + (gain * y[:, None, :]).reshape(n, DIM_X)  # x = x + K y
-    # P = P - K H P: [pxx - kx pxx, pxv - kx pxv, pvv - kv pxv].
-    new_cov = cov - gain.take(_GAIN3, axis=1) * cov.take(_COV3, axis=1)
-    return new_mean, new_cov
+    new_mean = mean + gain * y.take(_TWICE, axis=1)  # x = x + K y
+    # P = P - K H P: [pxx - kx pxx | pxv - kx pxv | pvv - kv pxv].
+    new_cov = c - gain.take(_GAIN12, axis=1) * c.take(_COV12, axis=1)
+    return new_mean, new_cov.reshape(n, 3, DIM_Z)
 
 
 def full_covariance(cov: F64) -> F64:

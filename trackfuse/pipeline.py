@@ -91,6 +91,11 @@ class PipelineConfig:
             Lower drops uncertain boxes sooner (fewer false positives, fewer recovered frames).
         phone_silence_s: a phone with no Wi-Fi reading for this long and no IMU sample in the
             frame is silent; its track's extension stops.
+        extension_stride: frames an extension predicts per infiller call (the current frame
+            and stride - 1 ahead, used as the next frames arrive). 1 predicts every frame from
+            the newest phone reading; larger costs stride times fewer calls of a learned model
+            (the predictor's cost per call dominates the pipeline's), with boxes that use
+            phone readings up to stride - 1 frames old.
         detector_errors: "skip" (a detector exception on one frame gives an empty frame and a
             warning; `Pipeline.detector_failures` counts them) or "raise".
     """
@@ -101,6 +106,7 @@ class PipelineConfig:
     max_extend_s: float = _bounded(5.0, 0.0, 3600.0)
     max_spread_frac: float = _bounded(0.5, 0.0, 100.0)
     phone_silence_s: float = _bounded(2.0, 0.0, 3600.0)
+    extension_stride: int = _bounded(5, 1, 1000)
     detector_errors: str = "skip"
 
     def __post_init__(self) -> None:
@@ -115,7 +121,7 @@ class PipelineConfig:
                     f"PipelineConfig.{f.name}={v} outside [{f.metadata['min']}, "
                     f"{f.metadata['max']}]"
                 )
-        for name in ("lag_frames", "window_frames"):
+        for name in ("lag_frames", "window_frames", "extension_stride"):
             if int(getattr(self, name)) != getattr(self, name):
                 raise ValueError(f"PipelineConfig.{name} must be an integer")
         if self.detector_errors not in ("skip", "raise"):
@@ -202,6 +208,7 @@ class _History:
     phone: str = ""
     hidden_since_t: float | None = None
     extending: bool = True
+    ahead: dict = field(default_factory=dict)  # frame -> (layout, spread) predicted ahead
 
 
 # ----------------------------------------------------------------------------- windows
@@ -307,12 +314,16 @@ def load_infiller(
     samples: int = 4,
     seed: int = 0,
     checkpoint: str | Path | None = None,
+    threads: int = 1,
 ) -> Infiller | None:
     """An infiller from its spec: none | linear | kalman | ltrajdiff | a checkpoint path.
 
     Learned fillers (ltrajdiff = the shipped weights in predictor/weights/, or a checkpoint
     file) are wrapped in `SpanWindowInfiller` with a linear fallback (gaps longer than the
-    model's window, up to `max_gap_s`), and sample `samples` times for the spread.
+    model's window, up to `max_gap_s`), and sample `samples` times for the spread. They run on
+    `threads` torch threads (default 1: the pipeline's batches are a few windows per frame,
+    where more threads only add synchronisation; measured on 2 busy cores, one call of 2
+    windows x 4 samples took 27 ms on 1 thread and 2.6-5 s on 2).
 
     Raises:
         FileNotFoundError: the checkpoint (or the shipped weights) is absent.
@@ -339,7 +350,7 @@ def load_infiller(
     from trackfuse.predictor.infiller import PredictorInfiller
 
     try:
-        inner = PredictorInfiller(path, samples=samples, seed=seed)
+        inner = PredictorInfiller(path, samples=samples, seed=seed, threads=threads)
     except (RuntimeError, EOFError, OSError, KeyError) as exc:  # torch's unpickling errors
         raise ValueError(f"{path}: not a readable predictor checkpoint ({exc})") from exc
     length = int(inner.cfg.length)
@@ -452,6 +463,7 @@ class Pipeline:
                 h.last_obs_frame, h.last_obs_t = k, tk
                 h.last_score = float(ft.scores[i])
                 h.hidden_since_t, h.extending = None, True
+                h.ahead.clear()
                 rec.rows[tid] = _Row(lay, st, int(Source.DETECTED), float(ft.scores[i]),
                                      h.phone, np.zeros(5), True)  # fmt: skip
             else:
@@ -459,7 +471,7 @@ class Pipeline:
                     h.hidden_since_t = tk
                 rec.rows[tid] = _Row(lay, st, int(Source.KALMAN), float(ft.scores[i]),
                                      h.phone, np.full(5, np.nan), False)  # fmt: skip
-                if self._may_extend(h, tk):
+                if self._may_extend(h, tk) and not self._use_ahead(h, tid, rec, k):
                     windows.append(("ext", tid, None))
         # Tracks the tracker dropped (lost past its buffer) but whose phone is still held.
         if self.config.extend_hidden and self.infiller is not None:
@@ -472,7 +484,8 @@ class Pipeline:
                     st = int(State.OCCLUDED)
                     rec.rows[tid] = _Row(np.full(5, np.nan), st, int(Source.KALMAN), h.last_score,
                                          h.phone, np.full(5, np.nan), False)  # fmt: skip
-                    windows.append(("ext", tid, None))
+                    if not self._use_ahead(h, tid, rec, k):
+                        windows.append(("ext", tid, None))
                 elif k - h.last_obs_frame > self.config.window_frames:
                     del self._hist[tid]
         self._pending.append(rec)
@@ -666,17 +679,31 @@ class Pipeline:
         want_phone = self.matcher is not None
         phone = np.full((b, w, N_PHONE), np.nan) if want_phone else None
         ring = {f: pf for f, pf in self._phone_ring}
-        for i, (_, tid, _) in enumerate(windows):
+        stride = int(self.config.extension_stride)
+        ahead = min(stride - 1, w - 1)
+        n_hist = np.zeros(b, np.int64)  # history frames in each window
+        for i, (kind, tid, _) in enumerate(windows):
             h = self._hist[tid]
             n = len(h.frames)
-            lay[i, :n] = np.array(h.layouts)
-            mask[i, :n] = np.array(h.observed)
-            valid[i, :n] = True
-            times[i, :n] = np.array(h.times)
-            times[i, n:] = h.times[-1]
-            frames[i, :n] = np.array(h.frames)
+            skip = max(0, n + ahead - w) if kind == "ext" else 0
+            m = n - skip
+            n_hist[i] = m
+            lay[i, :m] = np.array(h.layouts)[skip:]
+            mask[i, :m] = np.array(h.observed)[skip:]
+            valid[i, :m] = True
+            times[i, :m] = np.array(h.times)[skip:]
+            times[i, m:] = h.times[-1]
+            frames[i, :m] = np.array(h.frames)[skip:]
+            if kind == "ext" and ahead:
+                # hidden frames ahead, at the track's frame interval
+                dt = float(np.median(np.diff(h.times))) if n > 1 else 1.0 / self.tracker.frame_rate
+                dt = dt if dt > 0 else 1.0 / self.tracker.frame_rate
+                valid[i, m : m + ahead] = True
+                times[i, m : m + ahead] = h.times[-1] + dt * np.arange(1, ahead + 1)
+                times[i, m + ahead :] = times[i, m + ahead - 1]
+                frames[i, m : m + ahead] = k + np.arange(1, ahead + 1)
             if phone is not None and h.phone:
-                for j, f in enumerate(h.frames):
+                for j, f in enumerate(list(h.frames)[skip:]):
                     pf = ring.get(f)
                     if pf is not None and h.phone in set(pf.ids.tolist()):
                         phone[i, j] = pf.features()[pf.index_of(h.phone)]
@@ -693,36 +720,51 @@ class Pipeline:
         oldest_open = k - int(self.config.lag_frames)
         for i, (kind, tid, _) in enumerate(windows):
             h = self._hist[tid]
-            n = len(h.frames)
+            m = int(n_hist[i])
             if kind == "ext":
-                cols = [n - 1]
+                cols = [m - 1]
+                for j in range(m, m + ahead):
+                    sp = spread[i, j] if spread is not None else np.full(5, np.nan)
+                    h.ahead[int(frames[i, j])] = (out[i, j].copy(), np.asarray(sp).copy())
             else:
-                cols = [j for j in range(n) if not mask[i, j] and frames[i, j] >= oldest_open]
+                cols = [j for j in range(m) if not mask[i, j] and frames[i, j] >= oldest_open]
             for j in cols:
                 f = int(frames[i, j])
                 rec = pending.get(f)
-                if rec is None or tid not in rec.rows:
-                    if rec is None:
-                        continue
-                    rec.rows[tid] = _Row(np.full(5, np.nan), int(State.OCCLUDED),
-                                         int(Source.KALMAN), h.last_score, h.phone,
-                                         np.full(5, np.nan), False)  # fmt: skip
-                row = rec.rows[tid]
-                new = out[i, j]
-                if not np.isfinite(new[:4]).all() or new[2] <= 0 or new[3] <= 0:
+                if rec is None:
                     continue
                 sp = spread[i, j] if spread is not None else np.full(5, np.nan)
-                if kind == "ext" and np.isfinite(sp[:2]).all():
-                    if max(sp[0], sp[1]) > self.config.max_spread_frac * new[3]:
-                        h.extending = False
-                        continue
-                new = new.copy()
-                if not np.isfinite(new[4]):
-                    new[4] = row.layout[4]
-                row.layout, row.source, row.spread, row.emit = new, int(Source.PREDICTED), sp, True
-                row.state = int(self._state_of(new))
-                if kind == "ext":
-                    self._extended.setdefault(tid, {})[f] = row
+                self._apply(kind, tid, h, rec, out[i, j], sp)
+
+    def _use_ahead(self, h: _History, tid: int, rec: _FrameRec, k: int) -> bool:
+        """Apply the box predicted ahead for frame k, if any (True: no new call needed)."""
+        got = h.ahead.pop(k, None)
+        if got is None:
+            h.ahead.clear()  # stale (a frame was skipped): predict afresh
+            return False
+        self._apply("ext", tid, h, rec, got[0], got[1])
+        return True
+
+    def _apply(self, kind: str, tid: int, h: _History, rec: _FrameRec, new: F64, sp: F64) -> None:
+        """Write a filled layout into frame record `rec` (checks, spread bound, state)."""
+        if tid not in rec.rows:
+            rec.rows[tid] = _Row(np.full(5, np.nan), int(State.OCCLUDED), int(Source.KALMAN),
+                                 h.last_score, h.phone, np.full(5, np.nan), False)  # fmt: skip
+        row = rec.rows[tid]
+        if not np.isfinite(new[:4]).all() or new[2] <= 0 or new[3] <= 0:
+            return
+        if kind == "ext" and np.isfinite(sp[:2]).all():
+            if max(sp[0], sp[1]) > self.config.max_spread_frac * new[3]:
+                h.extending = False
+                h.ahead.clear()
+                return
+        new = np.asarray(new, np.float64).copy()
+        if not np.isfinite(new[4]):
+            new[4] = row.layout[4]
+        row.layout, row.source, row.spread, row.emit = new, int(Source.PREDICTED), sp, True
+        row.state = int(self._state_of(new))
+        if kind == "ext":
+            self._extended.setdefault(tid, {})[rec.frame] = row
 
     def _state_of(self, layout: F64) -> State:
         size = self.tracker.image_size
@@ -790,9 +832,13 @@ def build_pipeline(
     lag_frames: int = 10,
     samples: int = 4,
     seed: int = 0,
+    depth: str = "none",
+    tracker_config: Any = None,  # noqa: ANN401
 ) -> Pipeline:
-    """A Pipeline for an open `Sequence`: detector spec, tracker sized to the sequence, the
-    phone matcher when `phones` and the sequence has phone logs, the infiller of `infill`.
+    """A Pipeline for an open `Sequence`: detector spec (and `depth` spec, see
+    trackfuse.detectors.factory), tracker sized to the sequence (`tracker_config`, default
+    `TrackerConfig()`), the phone matcher when `phones` and the sequence has phone logs, the
+    infiller of `infill` (see `load_infiller`).
 
     `max_gap_s` (default: the track buffer, or 10 s with phones, since re-identification
     bridges long occlusions) bounds the gaps the filler fills."""
@@ -802,9 +848,9 @@ def build_pipeline(
 
     info = seq.info
     use_phones = bool(phones) and (seq.imu is not None or seq.wifi is not None)
-    cfg = TrackerConfig()
+    cfg = tracker_config if tracker_config is not None else TrackerConfig()
     gap = max_gap_s if max_gap_s is not None else (10.0 if use_phones else cfg.track_buffer_s)
-    det = make_detector(detector, seq)
+    det = make_detector(detector, seq, depth=None if depth == "none" else depth)
     tracker = Tracker(cfg, image_size=info.image_size, frame_rate=info.frame_rate)
     matcher = None
     if use_phones:
@@ -825,6 +871,9 @@ def track_sequence(
     video: bool = False,
     checkpoint: str | Path | None = None,
     max_gap_s: float | None = None,
+    depth: str = "none",
+    tracker_config: Any = None,  # noqa: ANN401
+    lag_frames: int = 10,
     progress: bool = False,
 ) -> dict[str, Any]:
     """Track one sequence folder with the full pipeline; write out_dir/tracks.txt, tracks.csv
@@ -834,6 +883,13 @@ def track_sequence(
         infill: none | linear | kalman | ltrajdiff | a checkpoint path.
         phones: use phones/*.csv (matcher, re-identification, extensions) when present.
         checkpoint: LTrajDiff checkpoint for infill="ltrajdiff" (default: the shipped one).
+        detector, depth: trackfuse.detectors.factory specs ("file" reads det/det.txt; scores
+            are used as given, on the tracker's 0-1 scale).
+        max_gap_s, tracker_config, lag_frames: see `build_pipeline` / `PipelineConfig`.
+
+    Raises:
+        FileNotFoundError: no seqinfo.ini, or the checkpoint is absent.
+        ValueError: bad specs, a corrupt checkpoint, an image detector without frames.
 
     Returns:
         {"name", "frames", "tracks", "seconds", "fps", "phones_used", "infill",
@@ -845,7 +901,8 @@ def track_sequence(
     try:
         pipe = build_pipeline(
             seq, detector=detector, infill=infill, phones=phones, checkpoint=checkpoint,
-            max_gap_s=max_gap_s,
+            max_gap_s=max_gap_s, depth=depth, tracker_config=tracker_config,
+            lag_frames=lag_frames,
         )  # fmt: skip
         t0 = time.perf_counter()
         tracks = pipe.run(seq, progress=progress)

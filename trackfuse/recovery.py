@@ -115,48 +115,53 @@ def hidden_iou_d(seq: Any, tracks: list[Track], *, match_iou: float = 0.5) -> tu
         seq.gt_depth.lookup(gt.frames, gt.ids) if seq.gt_depth is not None
         else np.full(len(gt.frames), np.nan)
     )  # fmt: skip
-    gt_lay = bx.tlwh_to_layout(gt.tlwh, depth)
-    by_frame: dict[int, NDArray[np.int64]] = {}
     order = np.argsort(gt.frames, kind="stable")
-    f_sorted = gt.frames[order]
-    bounds = np.flatnonzero(np.r_[True, f_sorted[1:] != f_sorted[:-1], True])
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        by_frame[int(f_sorted[a])] = order[a:b]
-    scores: list[NDArray[np.float64]] = []
-    for tr in tracks:
-        pred = tr.source == Source.PREDICTED
-        if not pred.any():
-            continue
-        votes: dict[int, int] = {}
-        obs = np.flatnonzero(tr.source == Source.DETECTED)
-        for j in obs:
-            rows = by_frame.get(int(tr.frames[j]))
-            if rows is None:
-                continue
-            iou = bx.iou_matrix(tr.boxes[j : j + 1], bx.tlwh_to_xyxy(gt.tlwh[rows]))[0]
-            best = int(np.argmax(iou))
-            if iou[best] >= match_iou:
-                gid = int(gt.ids[rows[best]])
-                votes[gid] = votes.get(gid, 0) + 1
-        gid = max(votes, key=votes.get) if votes else None
-        vals = []
-        for j in np.flatnonzero(pred):
-            if gid is None:
-                vals.append(0.0)
-                continue
-            rows = by_frame.get(int(tr.frames[j]))
-            if rows is None:
-                continue
-            hit = rows[gt.ids[rows] == gid]
-            if len(hit) == 0:
-                continue
-            vals.append(float(iou_d_per_frame(tr.layouts[j], gt_lay[hit[0]])))
-        if vals:
-            scores.append(np.asarray(vals))
-    if not scores:
+    g_frames, g_ids = gt.frames[order], gt.ids[order]
+    g_xyxy = bx.tlwh_to_xyxy(gt.tlwh[order])
+    g_lay = bx.tlwh_to_layout(gt.tlwh[order], depth[order])
+    frames = np.concatenate([t.frames for t in tracks])
+    tids = np.concatenate([np.full(len(t), t.track_id, np.int64) for t in tracks])
+    lay = np.concatenate([t.layouts for t in tracks])
+    src = np.concatenate([t.source for t in tracks])
+    pred = src == Source.PREDICTED
+    if not pred.any():
         return float("nan"), 0
-    allv = np.concatenate(scores)
-    return float(allv.mean()), int(len(allv))
+    # Which person each track follows: vote over its detected frames (all pairs at once).
+    obs = np.flatnonzero(src == Source.DETECTED)
+    lo = np.searchsorted(g_frames, frames[obs], "left")
+    cnt = np.searchsorted(g_frames, frames[obs], "right") - lo
+    rep = np.repeat(np.arange(len(obs)), cnt)
+    offs = np.repeat(np.cumsum(cnt) - cnt, cnt)
+    gidx = lo[rep] + np.arange(len(rep)) - offs
+    best_vote: dict[int, tuple[int, int]] = {}  # track id -> (votes, gt id)
+    if len(rep):
+        iou = bx.iou_paired(bx.layout_to_xyxy(lay[obs[rep]]), g_xyxy[gidx])
+        best = np.lexsort((-iou, rep))
+        first = np.r_[True, rep[best][1:] != rep[best][:-1]]
+        b = best[first]
+        ok = iou[b] >= match_iou
+        pairs = np.stack([tids[obs[rep[b[ok]]]], g_ids[gidx[b[ok]]]], axis=1)
+        if len(pairs):
+            uniq, votes = np.unique(pairs, axis=0, return_counts=True)
+            for (tid, gid), v in zip(uniq.tolist(), votes.tolist()):
+                if v > best_vote.get(tid, (0, 0))[0]:
+                    best_vote[tid] = (v, gid)
+    gid_of = {t: g for t, (_, g) in best_vote.items()}
+    p_rows = np.flatnonzero(pred)
+    p_gid = np.array([gid_of.get(int(t), -1) for t in tids[p_rows]], np.int64)
+    span = int(max(g_ids.max(initial=0), 0)) + 2
+    keys = g_frames.astype(np.int64) * span + g_ids
+    korder = np.argsort(keys)
+    q = frames[p_rows].astype(np.int64) * span + np.maximum(p_gid, 0)
+    pos = np.clip(np.searchsorted(keys[korder], q), 0, max(len(keys) - 1, 0))
+    hit = (keys[korder][pos] == q) & (p_gid >= 0) if len(keys) else np.zeros(len(q), bool)
+    vals = np.zeros(len(p_rows))
+    if hit.any():
+        vals[hit] = iou_d_per_frame(lay[p_rows[hit]], g_lay[korder[pos[hit]]])
+    counted = hit | (p_gid < 0)  # followed-nobody boxes count 0; off-image frames not at all
+    if not counted.any():
+        return float("nan"), 0
+    return float(vals[counted].mean()), int(counted.sum())
 
 
 def evaluate_tracks(seq: Any, tracks: list[Track], *, long_gap_s: float = 1.0) -> dict[str, Any]:  # noqa: ANN401

@@ -82,7 +82,22 @@ _TENTATIVE, _TRACKED, _LOST = (
 )
 _OBSERVED, _OCCLUDED, _OUT = int(State.OBSERVED), int(State.OCCLUDED), int(State.OUT_OF_VIEW)
 _DETECTED, _KALMAN = int(Source.DETECTED), int(Source.KALMAN)
-assert (_OBSERVED, _OCCLUDED, _DETECTED, _KALMAN) == (0, 1, 0, 1)  # _frame_output relies on it
+assert (_OBSERVED, _OCCLUDED, _OUT, _DETECTED, _KALMAN, _TRACKED) == (
+    0,
+    1,
+    2,
+    0,
+    1,
+    1,
+)  # used below
+# Box conversions as (4, 4) matrices on row vectors: one matmul instead of four operations
+# (the same arithmetic as trackfuse.boxes, to rounding; tested equal).
+_CXCYWH_TO_XYXY = np.array(
+    [[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0], [-0.5, 0.0, 0.5, 0.0], [0.0, -0.5, 0.0, 0.5]]
+)
+_XYXY_TO_CXCYWH = np.array(
+    [[0.5, 0.0, -1.0, 0.0], [0.0, 0.5, 0.0, -1.0], [0.5, 0.0, 1.0, 0.0], [0.0, 0.5, 0.0, 1.0]]
+)
 
 
 def _iou(t_xyxy: F64, t_area: F64, d_xyxy: F64, d_area: F64) -> F64:
@@ -120,9 +135,13 @@ def _assign(cost: F64, thresh: float) -> tuple[I64, I64]:
     if len(rows) == 0:
         return rows, rows
     cols = cost.argmin(axis=1)[rows]
-    mark = np.zeros(cost.shape[1], bool)
-    mark[cols] = True
-    if np.count_nonzero(mark) == len(cols):
+    if len(cols) <= 32:  # a Python set is cheaper than array ops for a few tracks
+        distinct = len(set(cols.tolist())) == len(cols)
+    else:
+        mark = np.zeros(cost.shape[1], bool)
+        mark[cols] = True
+        distinct = np.count_nonzero(mark) == len(cols)
+    if distinct:
         return rows, cols
     cols = allowed.any(axis=0).nonzero()[0]
     rows = cost.argmin(axis=0)[cols]
@@ -143,7 +162,11 @@ class TrackerConfig:
     """Tracker settings, with bounds (checked on construction).
 
     Scores are the detector's confidences on a 0-1 scale (trackfuse's detectors give those;
-    the detection-file reader maps other scales). Thresholds trade off as follows:
+    `trackfuse track` maps other scales to ranks). Defaults were chosen on the MOT15 train
+    sequences, both detection sets at once (public ACF boxes rank-mapped, 7 sequences; SORT's
+    Faster R-CNN boxes with their own 0-1 scores, 11 sequences), for HOTA and IDF1 with linear
+    gap filling; ByteTrack's values except high 0.5 (was 0.6), new-track 0.8 (0.7), min_hits
+    3 and a 2 s buffer. Thresholds trade off as follows:
 
     Attributes:
         high_thresh: detections at or above it take part in stage 1 and may start tracks.
@@ -525,19 +548,16 @@ class Tracker:
         det_xyxy = detections.boxes
         det_score = detections.scores
         det_depth = detections.depth
-        wh = det_xyxy[:, 2:] - det_xyxy[:, :2]
-        det_area = wh[:, 0] * wh[:, 1]
+        det_cxcywh = det_xyxy @ _XYXY_TO_CXCYWH
+        det_area = det_cxcywh[:, 2] * det_cxcywh[:, 3]
         usable = (det_area >= self._min_area) & (det_score >= cfg.low_thresh)
         if np.count_nonzero(usable) < len(usable):
             keep_det = usable.nonzero()[0]
-            det_xyxy, det_score, det_depth, wh, det_area = (
-                det_xyxy[keep_det], det_score[keep_det], det_depth[keep_det], wh[keep_det],
-                det_area[keep_det],
+            det_xyxy, det_score, det_depth, det_cxcywh, det_area = (
+                det_xyxy[keep_det], det_score[keep_det], det_depth[keep_det],
+                det_cxcywh[keep_det], det_area[keep_det],
             )  # fmt: skip
         n, n_det = len(self._ids), len(det_score)
-        det_cxcywh = np.empty((n_det, 4))
-        det_cxcywh[:, :2] = det_xyxy[:, :2] + 0.5 * wh
-        det_cxcywh[:, 2:] = wh
         high = det_score >= cfg.high_thresh
 
         # 1. Predict every active track (lost ones carry no size velocity, see below).
@@ -551,9 +571,7 @@ class Tracker:
             self._mean, self._cov = kf.predict_factored(self._mean, self._cov, dt, cfg.noise)
             box = self._mean[:, :4]
             np.maximum(box[:, 2:], kf.MIN_SIZE_PX, out=box[:, 2:])
-            t_xyxy = np.empty((n, 4))  # predicted boxes (also the hidden tracks' final boxes)
-            t_xyxy[:, :2] = box[:, :2] - 0.5 * box[:, 2:]
-            t_xyxy[:, 2:] = t_xyxy[:, :2] + box[:, 2:]
+            t_xyxy = box @ _CXCYWH_TO_XYXY  # predicted boxes (and the hidden tracks' final ones)
             t_area = box[:, 2] * box[:, 3]
         if n and n_det:
             iou = _iou(t_xyxy, t_area, det_xyxy, det_area)  # (n, D)
@@ -614,19 +632,20 @@ class Tracker:
         # its size velocity is zeroed so a hidden box keeps its size (ByteTrack). Tentative
         # tracks stay tentative until min_hits observations; unmatched ones are removed.
         if n:
-            new_status = np.full(n, _TRACKED, np.int8)
-            state = np.zeros(n, np.int8)
+            new_status = np.ones(n, np.int8)  # _TRACKED
             if n_hit < n:
                 miss = hidden.nonzero()[0]
                 self._mean[miss, 6:] = 0.0
                 new_status[miss] = _LOST
-                state[miss] = _OCCLUDED
+                state = hidden.astype(np.int8)  # _OCCLUDED where hidden
                 if self._image_wh is not None:  # out of view: mostly outside the image
-                    inside = np.minimum(t_xyxy[miss, 2:], self._image_wh)
-                    inside -= np.maximum(t_xyxy[miss, :2], 0.0)
+                    inside = np.minimum(t_xyxy[:, 2:], self._image_wh)
+                    inside -= np.maximum(t_xyxy[:, :2], 0.0)
                     np.maximum(inside, 0.0, out=inside)
-                    frac = inside[:, 0] * inside[:, 1] / t_area[miss]
-                    state[miss[frac < cfg.out_of_view_fraction]] = _OUT
+                    out = inside[:, 0] * inside[:, 1] < cfg.out_of_view_fraction * t_area
+                    state += out & hidden  # _OUT = _OCCLUDED + 1
+            else:
+                state = np.zeros(n, np.int8)
             drop = self._last_t < t - cfg.track_buffer_s  # 7. lost past the buffer
             if has_tent:
                 wait = tentative & ~hidden & (self._hits < cfg.min_hits)
@@ -761,7 +780,9 @@ class Tracker:
             arr.flags.writeable = False
         ft = FrameTracks(
             self.frame, self.t, record[0], layouts, state, source, record[3],
-            self._phone.copy(), rows=None if self._n_tentative == 0 else self._status != _TENTATIVE,
+            # Phones change in place only through the identity hook: copy only then.
+            self._phone if self.identity_hook is None else self._phone.copy(),
+            rows=None if self._n_tentative == 0 else self._status != _TENTATIVE,
         )  # fmt: skip
         return record, ft
 
@@ -879,6 +900,8 @@ class Tracker:
             self._reid_done[row] = True
             if not self._phone[row][0] and old_id in self._phone_of:
                 self._phone[row] = self._phone_of[old_id]
+            elif self._phone[row][0]:
+                self._phone_of[old_id] = str(self._phone[row][0])
             self._alias[new_id] = old_id
             self._confirmed.add(old_id)
 

@@ -1,11 +1,20 @@
 """`trackfuse demo`: the product in one command (`make demo` runs `trackfuse demo --out runs/demo`).
 
-Simulates the default campus scene into OUT/scene and writes OUT/preview.mp4 with the ground
-truth drawn. When the fusion pipeline is available (trackfuse.pipeline), it then runs the
-three-way comparison of issue 6 (camera-only + linear interpolation, camera + phones, camera +
-phones + LTrajDiff) and writes OUT/results.md, OUT/results.json, OUT/comparison.png and
-OUT/annotated.mp4. A component that is not there (e.g. no shipped LTrajDiff checkpoint) is
-reported plainly and its row is skipped; no number is ever made up.
+Simulates the default campus scene into OUT/scene, writes OUT/preview.mp4 with the ground
+truth drawn, then tracks it three ways with the fusion pipeline (trackfuse.pipeline):
+
+1. camera-only + linear interpolation (ByteTrack's post-process), gaps up to the track buffer;
+2. camera + phones: the phone matcher (identities, re-identification after occlusions) and
+   linear filling of the re-linked gaps;
+3. camera + phones + LTrajDiff: gaps and hidden-track extensions filled by the diffusion model
+   from the seen boxes and the phone signal, with a spread from 4 samples.
+
+It prints and writes the table (OUT/results.md, results.json: HOTA, IDF1, ID switches,
+occluded_recall, IoU-D on the hidden spans, frames per second), a comparison plot
+(OUT/comparison.png) and the annotated video of the last run (OUT/annotated.mp4: predicted
+boxes dashed with their spread, phone ids in the labels). A component that is not there (no
+shipped LTrajDiff checkpoint in predictor/weights/) is reported plainly and its row is
+skipped; no number is ever made up.
 """
 
 from __future__ import annotations
@@ -13,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+import warnings
 from pathlib import Path
 
 
@@ -66,6 +76,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_demo(args: argparse.Namespace) -> int:
+    with warnings.catch_warnings():
+        warnings.simplefilter("once")  # a data warning about the scene is said once, not per run
+        return _demo(args)
+
+
+def _demo(args: argparse.Namespace) -> int:
     from trackfuse.sim import simulate_scene, write_preview, write_scene
 
     out = Path(args.out)
@@ -102,7 +118,14 @@ def compare(
     missing (the LTrajDiff checkpoint) is reported as not run."""
     from trackfuse.datasets import Sequence, write_tracks
     from trackfuse.io_atomic import atomic_write_text
-    from trackfuse.recovery import RunConfig, clean_row, run_config, write_plot, write_table
+    from trackfuse.recovery import (
+        RunConfig,
+        clean_row,
+        run_config,
+        targets,
+        write_plot,
+        write_table,
+    )
 
     probe = Sequence.open(seq_dir)
     size = probe.info.image_size
@@ -129,10 +152,15 @@ def compare(
     table = write_table(rows, DEMO_COLUMNS)
     print()
     print(table)
+    notes = "".join(f"- {line}\n" for line in targets(
+        [{**r, "name": "camera + linear"} if r["name"] == DEMO_RUNS[0][0] else r for r in rows]
+    ))  # fmt: skip
+    print(notes)
     atomic_write_text(
         out / "results.md",
         "# trackfuse demo: campus scene\n\n" + table + "\niou_d_hidden: IoU-D over the "
-        "predicted (hidden-span) boxes against the person each track follows.\n",
+        "predicted (hidden-span) boxes against the person each track follows.\n\n"
+        "Issue-6 targets on this scene (best phones row vs camera-only + linear):\n" + notes,
     )
     atomic_write_text(
         out / "results.json", json.dumps([clean_row(r) for r in rows], indent=2) + "\n"
@@ -150,5 +178,7 @@ def compare(
             )  # fmt: skip
         finally:
             seq.close()
-        print(f"wrote {out / 'annotated.mp4'} ({last_ok[0]}: predicted spans dashed with spread)")
+        print(
+            f"wrote {out / 'annotated.mp4'} ({last_ok[0]}: hidden boxes dashed, spread where given)"
+        )
     return rows

@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from trackfuse.detectors.files import rank_scores
+
 __all__ = ["TrackRun", "register", "track_sequence"]
 
 
@@ -101,19 +103,6 @@ class TrackRun:
     tracks: int
     tracker_ms_median: float
     video: Path | None
-
-
-def rank_scores(all_scores: np.ndarray):  # noqa: ANN201 - a small closure
-    """A map from scores to their mid-rank in `all_scores` (N,), in (0, 1)."""
-    ref = np.sort(np.asarray(all_scores, dtype=np.float64))
-    n = max(len(ref), 1)
-
-    def norm(s: np.ndarray) -> np.ndarray:
-        lo = np.searchsorted(ref, s, side="left")
-        hi = np.searchsorted(ref, s, side="right")
-        return (lo + hi) / (2.0 * n)
-
-    return norm
 
 
 def track_sequence(
