@@ -367,3 +367,37 @@ def test_an_interrupted_run_leaves_the_previous_outputs_valid(
     assert (out / "tracks.csv").read_bytes() == before[1]
     assert pipe.frame == 49
     assert not list(out.glob(".*tmp*"))
+
+
+class SamePhone(OnePhone):
+    """Gives phone 'p1' to every track (one person with one phone, re-found as a new track)."""
+
+    def on_frame(self, snapshot, phones):  # noqa: ANN001, ANN201
+        changes = {int(t): "p1" for t, had in zip(snapshot.ids, snapshot.phone_ids) if not had}
+        self.assignment.update(changes)
+        return changes or None
+
+
+def _stitch_run(stitch: bool, hook) -> list:  # noqa: ANN001
+    pipe = _pipe(0, LinearInfiller(max_gap_s=5.0), hook, stitch_by_phone=stitch)
+    hidden = set(range(11, 41))  # 3 s: longer than the tracker's 1 s buffer -> a new id after
+    for k in range(1, 61):
+        t = (k - 1) / 10
+        pipe.step(_dets(k, hidden), _phones(t, ["p1"]), t)
+    return pipe.finish()
+
+
+def test_finish_stitches_tracks_of_the_same_phone_and_fills_the_gap() -> None:
+    apart = _stitch_run(False, SamePhone())
+    assert len(apart) == 2 and [t.phone_id for t in apart] == ["p1", "p1"]
+    joined = _stitch_run(True, SamePhone())
+    assert len(joined) == 1
+    tr = joined[0]
+    assert tr.track_id == apart[0].track_id and tr.phone_id == "p1"
+    np.testing.assert_array_equal(tr.frames, np.arange(1, 61))
+    gap = (tr.frames >= 11) & (tr.frames <= 40)
+    assert (tr.source[gap] == Source.PREDICTED).all() and (tr.state[gap] == State.OCCLUDED).all()
+    # linear between the observations around the gap: x1 = 50 + 8 k (to the filter's lag)
+    np.testing.assert_allclose(tr.boxes[gap, 0], 50.0 + 8.0 * tr.frames[gap], atol=6.0)
+    # different phones are never joined
+    assert len(_stitch_run(True, OnePhone())) == 2

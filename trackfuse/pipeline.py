@@ -96,6 +96,13 @@ class PipelineConfig:
             the newest phone reading; larger costs stride times fewer calls of a learned model
             (the predictor's cost per call dominates the pipeline's), with boxes that use
             phone readings up to stride - 1 frames old.
+        stitch_by_phone: offline (`finish`), join tracks that carry the same phone and follow
+            each other in time (the second starts after the first ends, within
+            `stitch_max_gap_s`) into one id, and fill the gap between them with the infiller:
+            the re-identification the online matcher missed. Off: ids as the tracker gave them.
+            A wrong phone match joins two people; the phone matcher's gates make that rare.
+        stitch_max_gap_s: longest gap (seconds) stitching bridges (the filler fills only what
+            its own max_gap_s allows; a longer gap joins the ids and stays empty).
         detector_errors: "skip" (a detector exception on one frame gives an empty frame and a
             warning; `Pipeline.detector_failures` counts them) or "raise".
     """
@@ -107,6 +114,8 @@ class PipelineConfig:
     max_spread_frac: float = _bounded(0.5, 0.0, 100.0)
     phone_silence_s: float = _bounded(2.0, 0.0, 3600.0)
     extension_stride: int = _bounded(5, 1, 1000)
+    stitch_by_phone: bool = True
+    stitch_max_gap_s: float = _bounded(30.0, 0.0, 3600.0)
     detector_errors: str = "skip"
 
     def __post_init__(self) -> None:
@@ -409,6 +418,8 @@ class Pipeline:
         self._last_wifi_t: dict[str, float] = {}
         # Online extension rows of every frame (for `finish`): track id -> {frame: _Row}
         self._extended: dict[int, dict[int, _Row]] = {}
+        self._times: list[float] = []  # every frame's time (for the offline stitching)
+        self._phone_frames: list[PhoneFrame | None] = []  # kept only with stitch_by_phone
 
     # -- the per-frame step ---------------------------------------------------------------
     def step(
@@ -440,6 +451,9 @@ class Pipeline:
         ft = self.tracker.update(dets, phone_readings, t)
         self.frame = k
         tk = float(ft.t)
+        self._times.append(tk)
+        if self.config.stitch_by_phone:
+            self._phone_frames.append(phone_readings)
         self._note_phones(phone_readings, tk)
         self._phone_ring.append((k, phone_readings))
         rec = _FrameRec(k, tk, {}, phone_readings)
@@ -511,12 +525,7 @@ class Pipeline:
                 out.append(base)
                 continue
             rows = [ext[f] for f in extra]
-            sp_base = (
-                base.spread
-                if base.spread is not None
-                else np.where((base.source == Source.DETECTED)[:, None], 0.0, np.nan)
-                * np.ones((len(base), 5))
-            )
+            sp_base = _spread_of(base)
             frames = np.r_[base.frames, extra]
             order = np.argsort(frames, kind="stable")
             out.append(
@@ -531,7 +540,93 @@ class Pipeline:
                     spread=np.r_[sp_base, np.array([r.spread for r in rows])][order],
                 )
             )
+        if self.config.stitch_by_phone:
+            out = self._stitch(out)
         return out
+
+    def _stitch(self, tracks: list[Track]) -> list[Track]:
+        """Join time-disjoint tracks of the same phone; fill their gaps in one batched call."""
+        times = np.asarray(self._times, np.float64)
+        by_phone: dict[str, list[Track]] = {}
+        for t in tracks:
+            if t.phone_id and (t.state == State.OBSERVED).any():
+                by_phone.setdefault(t.phone_id, []).append(t)
+        result = {t.track_id: t for t in tracks}
+        gone: set[int] = set()
+        joined: set[int] = set()
+        for group in by_phone.values():
+            group.sort(key=lambda t: int(t.frames[0]))
+            head = group[0]
+            for nxt in group[1:]:
+                end = int(head.frames[head.state == State.OBSERVED][-1])
+                start = int(nxt.frames[0])
+                if start <= end or times[start - 1] - times[end - 1] > self.config.stitch_max_gap_s:
+                    head = nxt
+                    continue
+                head = _concat_tracks(head, nxt, end)
+                result[head.track_id] = head
+                gone.add(nxt.track_id)
+                joined.add(head.track_id)
+        if not joined:
+            return tracks
+        out = [result[t.track_id] for t in tracks if t.track_id not in gone]
+        if self.infiller is not None:
+            out = [self._fill_holes(t, times) if t.track_id in joined else t for t in out]
+        return out
+
+    def _fill_holes(self, track: Track, times: F64) -> Track:
+        """Fill the missing frames of one stitched track with the infiller (one call)."""
+        span = np.arange(track.frames[0], track.frames[-1] + 1)
+        n = len(span)
+        pos = track.frames - span[0]
+        lay = np.full((1, n, 5), np.nan)
+        mask = np.zeros((1, n), bool)
+        obs = track.state == State.OBSERVED
+        lay[0, pos[obs]] = track.layouts[obs]
+        mask[0, pos[obs]] = True
+        phone = None
+        if track.phone_id and self._phone_frames:
+            phone = np.full((1, n, N_PHONE), np.nan)
+            for j, f in enumerate(span):
+                pf = self._phone_frames[f - 1] if f - 1 < len(self._phone_frames) else None
+                if pf is not None and track.phone_id in set(pf.ids.tolist()):
+                    phone[0, j] = pf.features()[pf.index_of(track.phone_id)]
+        batch = InfillBatch(lay, mask, times[span - 1][None], np.ones((1, n), bool), phone,
+                            self.tracker.image_size)  # fmt: skip
+        self.fill_calls += 1
+        res = self.infiller.fill(batch)  # type: ignore[union-attr]
+        filled = np.asarray(res.layouts, np.float64)[0]
+        sp = None if res.spread is None else np.asarray(res.spread, np.float64)[0]
+        holes = np.ones(n, bool)
+        holes[pos] = False
+        holes &= np.isfinite(filled[:, :4]).all(axis=1) & (filled[:, 2] > 0) & (filled[:, 3] > 0)
+        if not holes.any():
+            return track
+        h = np.flatnonzero(holes)
+        new_lay = filled[h]
+        depth_known = np.isfinite(track.layouts[:, 4])
+        if not np.isfinite(new_lay[:, 4]).all() and depth_known.any():
+            new_lay[:, 4] = np.where(
+                np.isfinite(new_lay[:, 4]),
+                new_lay[:, 4],
+                np.interp(span[h], track.frames[depth_known], track.layouts[depth_known, 4]),
+            )
+        base_sp = _spread_of(track)
+        new_sp = sp[h] if sp is not None else np.full((len(h), 5), np.nan)
+        frames = np.r_[track.frames, span[h]]
+        order = np.argsort(frames, kind="stable")
+        states = np.array([self._state_of(x) for x in new_lay], np.int8)
+        last_score = track.scores[np.searchsorted(track.frames, span[h]) - 1]
+        return Track(
+            track.track_id,
+            frames[order],
+            np.r_[track.layouts, new_lay][order],
+            np.r_[track.scores, last_score][order],
+            np.r_[track.state, states].astype(np.int8)[order],
+            np.r_[track.source, np.full(len(h), Source.PREDICTED)].astype(np.int8)[order],
+            phone_id=track.phone_id,
+            spread=np.r_[base_sp, new_sp][order],
+        )
 
     def flush(self) -> list[FrameResult]:
         """Finalise and return the frames still waiting in the lag window (end of stream)."""
@@ -809,6 +904,30 @@ class Pipeline:
             np.array([r.spread for _, r in rows]),
             final,
         )
+
+
+def _spread_of(track: Track) -> F64:
+    """(F, 5) spread of a track: its own, else 0 where detected and NaN elsewhere."""
+    if track.spread is not None:
+        return track.spread
+    return np.where(
+        (track.source == Source.DETECTED)[:, None], 0.0, np.full((len(track), 5), np.nan)
+    )
+
+
+def _concat_tracks(a: Track, b: Track, end: int) -> Track:
+    """`a` up to frame `end` followed by `b` (b.frames[0] > end), under a's id."""
+    keep = a.frames <= end
+    return Track(
+        a.track_id,
+        np.r_[a.frames[keep], b.frames],
+        np.r_[a.layouts[keep], b.layouts],
+        np.r_[a.scores[keep], b.scores],
+        np.r_[a.state[keep], b.state].astype(np.int8),
+        np.r_[a.source[keep], b.source].astype(np.int8),
+        phone_id=b.phone_id or a.phone_id,
+        spread=np.r_[_spread_of(a)[keep], _spread_of(b)],
+    )
 
 
 def _is_file_detector(det: Any) -> bool:  # noqa: ANN401
