@@ -32,6 +32,7 @@ NULL_COSTS: dict[str, float] = {
     "motion": 1.0,
     "turn": 0.7,
     "rssi": 0.5,
+    "learned": 1.0,
 }
 #: Relative weight of each term (RSSI is weak: its path-loss model is rough).
 DEFAULT_WEIGHTS: dict[str, float] = {
@@ -40,6 +41,7 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "motion": 0.5,
     "turn": 0.3,
     "rssi": 0.15,
+    "learned": 0.0,
 }
 
 

@@ -70,20 +70,6 @@ class SceneStream:
     frame_rate: float
 
 
-def _camera_of(scene) -> object:
-    from trackfuse.datasets import CameraModel
-
-    cam = scene.world.camera
-    k = cam.intrinsics if hasattr(cam, "intrinsics") else None
-    if k is not None and hasattr(k, "fx"):
-        return k
-    # the sequence folder's camera.json is what a reader would get
-    meta = scene.camera_model() if hasattr(scene, "camera_model") else None
-    if meta is not None:
-        return meta
-    return CameraModel.default(scene.config.width, scene.config.height)
-
-
 def scene_stream(
     scene,
     *,
@@ -138,11 +124,53 @@ def scene_stream(
     )
 
 
-def _scene_camera(scene) -> object:
-    """The intrinsics the scene's camera.json holds (as `write_scene` writes it)."""
-    from trackfuse.sim.scene import camera_model_of  # type: ignore[attr-defined]
+def stream_from_sequence(
+    seq, *, min_visibility: float = 0.1, depth_rel_noise: float = 0.08, seed: int = 0
+) -> SceneStream:
+    """A SceneStream of a sequence folder (`trackfuse.datasets.Sequence`) with gt, phones and
+    owners: its gt boxes (visibility >= min_visibility where known) with gt/depth.txt times
+    exp(N(0, depth_rel_noise)) as tracks (NaN depth without gt/depth.txt)."""
+    gt = seq.gt
+    if gt is None:
+        raise ValueError(f"{seq.path}: no gt/gt.txt")
+    n = seq.num_frames
+    times = seq.frame_times()
+    stream = seq.phones()
+    series = stream.on_frames(times) if stream is not None else None
+    rng = np.random.default_rng([seed, 17])
+    vis = np.nan_to_num(gt.visibility, nan=1.0)
+    keep = gt.consider & (vis >= min_visibility)
+    ids_l, lay_l, ph_l = [], [], []
+    for k in range(1, n + 1):
+        sel = keep & (gt.frames == k)
+        ids = gt.ids[sel].astype(np.int64)
+        d = (
+            seq.gt_depth.lookup(np.full(len(ids), k), ids)
+            if seq.gt_depth is not None
+            else np.full(len(ids), np.nan)
+        )
+        d = d * np.exp(depth_rel_noise * rng.normal(size=len(ids)))
+        ids_l.append(ids)
+        lay_l.append(bx.tlwh_to_layout(gt.tlwh[sel], d))
+        ph_l.append(series.frame(k - 1) if series is not None else None)
+    return SceneStream(
+        seq.path.name,
+        np.asarray(times, dtype=np.float64),
+        ids_l,
+        lay_l,
+        ph_l,
+        dict(seq.owners or {}),
+        seq.camera,
+        tuple(int(v) for v in seq.info.image_size),
+        float(seq.info.frame_rate),
+    )
 
-    return camera_model_of(scene)
+
+def _scene_camera(scene) -> object:
+    """The intrinsics the scene's camera.json holds (as `write_scene` writes them)."""
+    from trackfuse.datasets import CameraModel
+
+    return CameraModel(**scene.world.camera.json_dict())
 
 
 def _resynthesise_phones(scene, fraction: float, seed: int) -> tuple[dict, dict[str, int]]:
@@ -179,18 +207,33 @@ def _resynthesise_phones(scene, fraction: float, seed: int) -> tuple[dict, dict[
 
 @dataclass
 class IdpCounts:
-    """Correct and total assigned (track, frame) pairs, summed over scenes."""
+    """Assigned (track, frame) pairs, summed over scenes.
+
+    Attributes:
+        correct: pairs whose phone is the track's person's own.
+        total: all pairs the matcher made (IDP's denominator).
+        owner_frames: frames in which a phone's owner was shown to the matcher (the
+            denominator of the recall: how often an owner had its phone).
+    """
 
     correct: int = 0
     total: int = 0
+    owner_frames: int = 0
 
     @property
     def idp(self) -> float:
+        """ViTag's IDP: correct / total (NaN when nothing was assigned)."""
         return self.correct / self.total if self.total else math.nan
+
+    @property
+    def recall(self) -> float:
+        """Fraction of owner frames with the right phone."""
+        return self.correct / self.owner_frames if self.owner_frames else math.nan
 
     def __iadd__(self, other: IdpCounts) -> IdpCounts:
         self.correct += other.correct
         self.total += other.total
+        self.owner_frames += other.owner_frames
         return self
 
 
@@ -212,7 +255,9 @@ def run_matcher(stream: SceneStream, config, *, learned=None) -> IdpCounts:
         learned_cost=learned,
     )
     out = IdpCounts()
+    owner_ids = set(stream.owners.values())
     for k in range(len(stream.times)):
+        out.owner_frames += sum(int(i) in owner_ids for i in stream.ids[k].tolist())
         assignment = m.update(
             stream.times[k], stream.ids[k], stream.layouts[k], None, stream.phones[k]
         )
@@ -276,6 +321,229 @@ def main_streams(
     return out
 
 
+@dataclass(frozen=True)
+class Protocol:
+    """Sizes of one experiment run.
+
+    Attributes:
+        presets: simulator presets evaluated.
+        n_test: test scenes per preset (seeds of the test split).
+        n_train: training scenes per preset for the X-Translator (train split; street is
+            added to the training presets so the model does not learn one layout).
+        frames: frames per scene (None: the simulator's 600).
+        windows, ftm_sigmas, phone_fractions: the sweeps.
+        epochs, windows_per_epoch: X-Translator training.
+        base_window: W of the FTM-noise and phone-fraction sweeps.
+    """
+
+    presets: tuple[str, ...] = ("campus", "crowd")
+    n_test: int = 5
+    n_train: int = 10
+    frames: int | None = None
+    windows: tuple[int, ...] = WINDOWS
+    ftm_sigmas: tuple[float, ...] = FTM_SIGMAS
+    phone_fractions: tuple[float, ...] = PHONE_FRACTIONS
+    epochs: int = 10
+    windows_per_epoch: int = 2000
+    base_window: int = 10
+
+
+QUICK = Protocol(
+    presets=("campus",),
+    n_test=1,
+    n_train=1,
+    frames=100,
+    windows=(3, 10),
+    ftm_sigmas=(0.5, 2.0),
+    phone_fractions=(0.5, 1.0),
+    epochs=1,
+    windows_per_epoch=200,
+)
+
+
+def _row(preset: str, variant: str, counts: IdpCounts, **key) -> dict:
+    return {
+        "preset": preset,
+        "variant": variant,
+        **key,
+        "idp": None if math.isnan(counts.idp) else round(counts.idp, 4),
+        "owner_recall": None if math.isnan(counts.recall) else round(counts.recall, 4),
+        "assigned_pairs": counts.total,
+    }
+
+
+def train_or_load(out: Path, protocol: Protocol, model: str | None, log) -> object:
+    """The X-Translator cost: `model` if given, OUT/xtranslator.pt if it exists, else trained
+    on the train split (and saved there)."""
+    from trackfuse.association.xtranslator import XTranslatorCost, train_xtranslator_streams
+
+    path = Path(model) if model else out / "xtranslator.pt"
+    if path.is_file():
+        log(f"X-Translator: {path}")
+        return XTranslatorCost.load(path)
+    presets = tuple(dict.fromkeys((*protocol.presets, "street")))
+    train = [s for ss in main_streams("train", presets, protocol.n_train, protocol.frames).values()
+             for s in ss]  # fmt: skip
+    val = [s for ss in main_streams("val", presets, max(1, protocol.n_train // 5),
+                                    protocol.frames).values() for s in ss]  # fmt: skip
+    res = train_xtranslator_streams(
+        train, val, epochs=protocol.epochs, windows_per_epoch=protocol.windows_per_epoch
+    )
+    res.cost.save(path, {"history": res.history, "owner_cost": res.owner_cost,
+                         "other_cost": res.other_cost, "scenes": len(train)})  # fmt: skip
+    log(
+        f"X-Translator trained on {len(train)} scenes in {res.seconds:.0f} s: window cost "
+        f"owners {res.owner_cost:.3f}, others {res.other_cost:.3f} -> {path}"
+    )
+    return res.cost
+
+
+def run_experiments(
+    out: str | Path,
+    protocol: Protocol = Protocol(),
+    *,
+    base=None,
+    model: str | None = None,
+    log=print,
+) -> dict:
+    """Run the three sweeps for the three cost variants; write OUT/association.{json,md,png}.
+
+    Args:
+        out: output folder (created).
+        protocol: sizes (`QUICK` for a smoke run).
+        base: MatcherConfig the variants start from (default MatcherConfig()).
+        model: X-Translator checkpoint (default: OUT/xtranslator.pt, trained if absent).
+    Returns:
+        the JSON document.
+    """
+    from trackfuse.association.matcher import MatcherConfig
+    from trackfuse.sim.sensors import SensorConfig
+
+    t0 = time.monotonic()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    base = base or MatcherConfig()
+    learned = train_or_load(out, protocol, model, log)
+    rows: dict[str, list[dict]] = {"window": [], "ftm_noise": [], "phone_fraction": []}
+    test = main_streams("test", protocol.presets, protocol.n_test, protocol.frames)
+    for preset, streams in test.items():
+        for variant in VARIANTS:
+            for w in protocol.windows:
+                c = idp_over(streams, variant_config(base, variant, w), learned=learned)
+                rows["window"].append(_row(preset, variant, c, window_frames=w))
+        log(f"window sweep {preset}: {time.monotonic() - t0:.0f} s")
+    for sigma in protocol.ftm_sigmas:
+        sensors = SensorConfig(ftm_sigma_m=float(sigma))
+        noisy = main_streams("test", protocol.presets, protocol.n_test, protocol.frames,
+                             sensors=sensors)  # fmt: skip
+        for preset, streams in noisy.items():
+            for variant in VARIANTS:
+                cfg = variant_config(base, variant, protocol.base_window)
+                c = idp_over(streams, cfg, learned=learned)
+                rows["ftm_noise"].append(_row(preset, variant, c, ftm_sigma_m=float(sigma)))
+        log(f"FTM noise {sigma} m: {time.monotonic() - t0:.0f} s")
+    for frac in protocol.phone_fractions:
+        fr = main_streams("test", protocol.presets, protocol.n_test, protocol.frames,
+                          phone_fraction=float(frac))  # fmt: skip
+        for preset, streams in fr.items():
+            for variant in VARIANTS:
+                cfg = variant_config(base, variant, protocol.base_window)
+                c = idp_over(streams, cfg, learned=learned)
+                rows["phone_fraction"].append(_row(preset, variant, c, phone_fraction=frac))
+        log(f"phone fraction {frac}: {time.monotonic() - t0:.0f} s")
+    doc = {
+        "description": "phone IDP (ViTag's definition) with ground-truth tracks on the "
+        "simulated test split",
+        "vitag_idp": VITAG_IDP,
+        "protocol": dataclasses.asdict(protocol),
+        "matcher": dataclasses.asdict(base),
+        "seconds": round(time.monotonic() - t0, 1),
+        "sweeps": rows,
+    }
+    from trackfuse.io_atomic import atomic_write_text
+
+    atomic_write_text(out / "association.json", json.dumps(doc, indent=2) + "\n")
+    atomic_write_text(out / "association.md", _markdown(doc))
+    _plot(doc, out / "association.png")
+    return doc
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else f"{v:.3f}"
+
+
+def _markdown(doc: dict) -> str:
+    p = doc["protocol"]
+    lines = [
+        "# Phone identity precision (IDP) of the matcher",
+        "",
+        f"Ground-truth tracks (detector depth noise) on {p['n_test']} simulated test scenes per "
+        f"preset ({p['frames'] or 600} frames each). IDP = correctly assigned track-frames / "
+        "all assigned (ViTag); recall = owner frames with their own phone / owner frames "
+        f"shown. ViTag's published IDP on Vi-Fi: {doc['vitag_idp']:.3f} (10-frame windows).",
+        "",
+    ]
+    sweeps = (
+        ("window", "window_frames", "IDP against window length W (frames)"),
+        ("ftm_noise", "ftm_sigma_m", f"IDP against FTM noise sigma (m), W = {p['base_window']}"),
+        ("phone_fraction", "phone_fraction",
+         f"IDP against the fraction of people carrying phones, W = {p['base_window']}"),
+    )  # fmt: skip
+    for name, key, title in sweeps:
+        rows = doc["sweeps"][name]
+        if not rows:
+            continue
+        xs = sorted({r[key] for r in rows})
+        lines += [f"## {title}", "", "| preset | cost | " + " | ".join(f"{key}={x}" for x in xs)
+                  + " |", "|---|---|" + "---|" * len(xs)]  # fmt: skip
+        for preset in dict.fromkeys(r["preset"] for r in rows):
+            for variant in VARIANTS:
+                cells = []
+                for x in xs:
+                    r = next((r for r in rows if r["preset"] == preset
+                              and r["variant"] == variant and r[key] == x), None)  # fmt: skip
+                    cells.append(
+                        "-" if r is None else f"{_fmt(r['idp'])} ({_fmt(r['owner_recall'])})"
+                    )
+                lines.append(f"| {preset} | {variant} | " + " | ".join(cells) + " |")
+        lines += ["", "Cells: IDP (recall).", ""]
+    return "\n".join(lines)
+
+
+def _plot(doc: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = (("window", "window_frames", "window W (frames)"),
+            ("ftm_noise", "ftm_sigma_m", "FTM noise sigma (m)"),
+            ("phone_fraction", "phone_fraction", "fraction of people with phones"))  # fmt: skip
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    styles = {"campus": "-", "crowd": "--", "street": ":"}
+    colours = {"physics": "tab:blue", "learned": "tab:orange", "combined": "tab:green"}
+    for ax, (name, key, label) in zip(axes, keys):
+        rows = doc["sweeps"][name]
+        for preset in dict.fromkeys(r["preset"] for r in rows):
+            for variant in VARIANTS:
+                rr = sorted((r for r in rows if r["preset"] == preset
+                             and r["variant"] == variant), key=lambda r: r[key])  # fmt: skip
+                xs = [r[key] for r in rr]
+                ys = [np.nan if r["idp"] is None else r["idp"] for r in rr]
+                ax.plot(xs, ys, styles.get(preset, "-"), color=colours[variant], marker="o",
+                        label=f"{preset} {variant}")  # fmt: skip
+        ax.axhline(doc["vitag_idp"], color="grey", lw=1, ls="-.", label="ViTag (Vi-Fi) 0.884")
+        ax.set_xlabel(label)
+        ax.set_ylabel("IDP")
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0].set_xscale("log")
+    axes[-1].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "association",
@@ -283,13 +551,41 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__.split("\n\n")[0] if __doc__ else None,
     )
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--quick", action="store_true", help="a tiny version (2 short scenes)")
+    p.add_argument("--quick", action="store_true", help="a tiny version (1 short scene per preset)")
+    p.add_argument("--n-test", type=int, default=0, help="test scenes per preset (default 5)")
+    p.add_argument("--n-train", type=int, default=0, help="X-Translator training scenes per preset")
+    p.add_argument("--frames", type=int, default=0, help="frames per scene (default 600)")
+    p.add_argument("--model", default=None, help="X-Translator checkpoint (default: train one)")
     p.set_defaults(handler=_run)
 
 
-def _run(args: argparse.Namespace) -> int:  # filled in below
-    raise NotImplementedError
+def _run(args: argparse.Namespace) -> int:
+    import torch
+
+    torch.set_num_threads(1)
+    proto = QUICK if args.quick else Protocol()
+    over = {}
+    if args.n_test:
+        over["n_test"] = args.n_test
+    if args.n_train:
+        over["n_train"] = args.n_train
+    if args.frames:
+        over["frames"] = args.frames
+    proto = dataclasses.replace(proto, **over)
+    doc = run_experiments(args.out, proto, model=args.model)
+    print(f"association experiments: {doc['seconds']} s -> {args.out}/association.md")
+    return 0
 
 
-__all__ = ["VITAG_IDP", "IdpCounts", "SceneStream", "idp_over", "run_matcher", "scene_stream"]
-_ = (json, time)
+__all__ = [
+    "QUICK",
+    "VITAG_IDP",
+    "IdpCounts",
+    "Protocol",
+    "SceneStream",
+    "idp_over",
+    "run_experiments",
+    "run_matcher",
+    "scene_stream",
+    "stream_from_sequence",
+]

@@ -28,7 +28,7 @@ import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -44,6 +44,21 @@ if TYPE_CHECKING:  # the tracker imports this package: no runtime import back
     from trackfuse.tracker import ReidCandidates, TrackSnapshot
 
 F64 = NDArray[np.float64]
+
+
+@runtime_checkable
+class LearnedCost(Protocol):
+    """A learned track-phone cost over one window (association.xtranslator.XTranslatorCost).
+
+    `window_cost(window)` gets the matcher's buffered history, H frames ending now:
+    "times" (H,) s, "track_range" (N, H) m, "track_pos" (N, H, 2) ground-plane m (NaN where
+    the track was not seen), "imu" (P, H, 19), "ftm" (P, H, 2) m, "rssi" (P, H) dBm,
+    "wifi_age" (P, H) s, and "window_frames" W (the evidence window is the last W frames;
+    earlier ones serve as motion baselines); it returns a `TermCost` (N, P) over the window
+    (cost NaN / count 0: no evidence).
+    """
+
+    def window_cost(self, window: Mapping[str, F64]) -> C.TermCost: ...
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -94,6 +109,14 @@ class MatcherConfig:
             else"; lowering it demands closer range agreement before a pair gains evidence.
         forget_after_s: buffers and evidence of tracks and phones unseen this long are dropped
             (lost-track memory for re-identification is kept separately).
+        weight_learned: weight of the learned X-Translator distance (association.xtranslator);
+            used only when the matcher is given a `learned_cost`. 0 switches it off.
+        null_learned: learned distance at which a window favours neither hypothesis (the
+            distance is scaled so that 1 is about the midpoint between owners and others).
+        detection_range_sigmas: for `detection_cost`, the range disagreement (in combined
+            standard deviations) that costs 1, "strongly inconsistent". Raising it lets the
+            phone veto fewer detections (fewer false vetoes from FTM outliers, fewer
+            identity switches prevented).
     """
 
     window_frames: int = 10
@@ -116,6 +139,9 @@ class MatcherConfig:
     range_loss_scale: float = 1.0
     null_range: float = C.NULL_COSTS["range"]
     forget_after_s: float = 600.0
+    weight_learned: float = 0.0
+    null_learned: float = C.NULL_COSTS["learned"]
+    detection_range_sigmas: float = 3.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.window_frames, int) and 1 <= self.window_frames <= 1000):
@@ -141,6 +167,8 @@ class MatcherConfig:
             "range_loss_scale",
             "null_range",
             "bias_window_s",
+            "null_learned",
+            "detection_range_sigmas",
         ):
             v = getattr(self, name)
             if not v > 0:
@@ -151,7 +179,14 @@ class MatcherConfig:
             raise ValueError(
                 f"receiver_height_m must be >= 0 or None, got {self.receiver_height_m}"
             )
-        for name in ("weight_range", "weight_bias", "weight_motion", "weight_turn", "weight_rssi"):
+        for name in (
+            "weight_range",
+            "weight_bias",
+            "weight_motion",
+            "weight_turn",
+            "weight_rssi",
+            "weight_learned",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {v}")
@@ -164,6 +199,7 @@ class MatcherConfig:
             "motion": self.weight_motion,
             "turn": self.weight_turn,
             "rssi": self.weight_rssi,
+            "learned": self.weight_learned,
         }
 
 
@@ -253,6 +289,9 @@ class PhoneMatcher:
             `image_size` and warns once.
         image_size: (width, height) pixels.
         frame_rate: frames per second (converts the config's seconds into frames).
+        learned_cost: optional learned cost term (`association.xtranslator.XTranslatorCost`,
+            or anything with `window_cost(window: dict[str, ndarray]) -> TermCost`), weighed
+            by `config.weight_learned`.
     """
 
     def __init__(
@@ -262,12 +301,14 @@ class PhoneMatcher:
         camera: geo.CameraLike | None = None,
         image_size: tuple[float, float] = (1280.0, 720.0),
         frame_rate: float = 10.0,
+        learned_cost: LearnedCost | None = None,
     ) -> None:
         if not (math.isfinite(frame_rate) and frame_rate > 0):
             raise ValueError(f"frame_rate must be positive, got {frame_rate}")
         self.config = config or MatcherConfig()
         self.camera = geo.resolve_camera(camera, image_size)
         self.frame_rate = float(frame_rate)
+        self.learned_cost = learned_cost
         cfg = self.config
         self._motion_frames = max(2, round(cfg.motion_window_s * frame_rate))
         self._bias_frames = max(cfg.window_frames, round(cfg.bias_window_s * frame_rate))
@@ -520,6 +561,110 @@ class PhoneMatcher:
             self._rename(n, old)
         return out
 
+    def detection_cost(
+        self, snapshot: TrackSnapshot, det_layouts: NDArray[np.float64], phones: PhoneFrame | None
+    ) -> NDArray[np.float64] | None:
+        """Penalties for pairing each snapshot track with each detection, from the range of
+        the track's phone: the tracker adds them (weighted) to its IoU cost, so that a track
+        holding a phone does not jump onto a detection at a range its phone contradicts (the
+        identity switch between two people walking past each other).
+
+        For track i holding phone p (the snapshot's phone id, else this matcher's current
+        assignment) and detection j: d = r_ftm(p) - r_cam(j), with r_cam the detection's
+        range (`geometry.track_range` on its layout) and r_ftm this frame's FTM reading of p
+        (else p's latest reading within 2 s, aged by the time since). z = |d| / sigma with
+        sigma^2 = max(ftm_std, 0.3)^2 + (0.05 r_cam)^2 + 0.3^2 + (1.4 m/s * wifi_age)^2,
+        plus 1.5^2 when d > 0 (blocked line of sight only lengthens FTM). The penalty is
+        the Cauchy loss of the excess over one sigma, normalised so that
+        `config.detection_range_sigmas` sigma costs 1:
+            penalty = log(1 + max(z - 1, 0)^2) / log(1 + (detection_range_sigmas - 1)^2).
+        Within a sigma it is 0; it grows only logarithmically beyond (a non-line-of-sight
+        reading 20 sigma off costs about 2.4, not 100), so one bad reading cannot force a
+        switch on its own against a clear IoU.
+
+        Args:
+            snapshot: the tracks before association, K of them, in the tracker's order
+                (layouts are their Kalman predictions; only `ids`, `phone_ids` and `t` are
+                used).
+            det_layouts: (N, 5) the detections' [cx, cy, w, h, depth] px / m (depth NaN
+                where unknown: the ground plane stands in when the camera height is known).
+            phones: this frame's phone readings, or None.
+        Returns:
+            (K, N) non-negative penalties, NaN (no opinion) for tracks without a phone or
+            without a recent reading of it, and for detections without a range; None when
+            no track holds a phone.
+        """
+        k = len(snapshot.ids)
+        det = np.asarray(det_layouts, dtype=np.float64)
+        if det.size == 0:
+            det = det.reshape(0, 5)
+        if det.ndim != 2 or det.shape[1] != 5:
+            raise ValueError(f"det_layouts must have shape (N, 5), got {det.shape}")
+        if phones is not None and not isinstance(phones, PhoneFrame):
+            raise TypeError("phones must be a PhoneFrame or None")
+        pids: list[str | None] = []
+        for i in range(k):
+            pid = snapshot.phone_ids[i] if len(snapshot.phone_ids) > i else ""
+            pid = str(pid) if pid else self._assignment.get(int(snapshot.ids[i]))
+            pids.append(pid)
+        if not any(pids):
+            return None
+        out = np.full((k, len(det)), np.nan)
+        if len(det) == 0:
+            return out
+        r_cam = geo.track_range(det, self.camera, self.config.receiver_height_m)  # (N,)
+        r_cam = np.where(np.isfinite(r_cam) & (r_cam > 0), r_cam, np.nan)
+        col = {} if phones is None else {p: j for j, p in enumerate(phones.ids.tolist())}
+        z1 = self.config.detection_range_sigmas
+        norm = math.log1p(max(z1 - 1.0, 1e-3) ** 2)
+        for i, pid in enumerate(pids):
+            if not pid:
+                continue
+            reading = self._ftm_reading(pid, phones, col, float(snapshot.t))
+            if reading is None:
+                continue
+            r_ftm, std, age = reading
+            var = (
+                max(std, 0.3) ** 2
+                + (0.05 * np.nan_to_num(r_cam, nan=0.0)) ** 2
+                + 0.3**2
+                + (1.4 * age) ** 2
+            )  # (N,)
+            d = r_ftm - r_cam
+            with np.errstate(invalid="ignore"):
+                z = np.abs(d) / np.sqrt(np.where(d > 0, var + 1.5**2, var))
+                out[i] = np.log1p(np.maximum(z - 1.0, 0.0) ** 2) / norm
+        return out
+
+    def _ftm_reading(
+        self, pid: str, phones: PhoneFrame | None, col: dict[str, int], t: float
+    ) -> tuple[float, float, float] | None:
+        """(range m, std m, age s) of phone `pid` at time t: this frame's reading, else the
+        latest buffered one within 2 s (its age grown by the time since); None if none."""
+        if phones is not None and pid in col:
+            j = col[pid]
+            r, s = float(phones.ftm[j, 0]), float(phones.ftm[j, 1])
+            age = float(phones.wifi_age[j]) if np.isfinite(phones.wifi_age[j]) else 0.0
+            if math.isfinite(r) and r >= 0:
+                return r, (s if math.isfinite(s) and s > 0 else 1.0), max(age, 0.0)
+        ring = self._phones.get(pid)
+        if ring is None or self._counter < 0:
+            return None
+        counters = np.arange(max(0, self._counter - self._history + 1), self._counter + 1)
+        ftm = ring.gather(counters, "ftm")
+        ok = np.flatnonzero(np.isfinite(ftm[:, 0]) & (np.nan_to_num(ftm[:, 0], nan=-1) >= 0))
+        if len(ok) == 0:
+            return None
+        c = counters[ok[-1]]
+        age0 = float(ring.gather(np.array([c]), "age")[0])
+        age = (0.0 if not math.isfinite(age0) else max(age0, 0.0)) + (
+            t - float(self._times[c % self._history])
+        )
+        if not (math.isfinite(age) and age <= 2.0):
+            return None
+        s = float(ftm[ok[-1], 1])
+        return float(ftm[ok[-1], 0]), (s if math.isfinite(s) and s > 0 else 1.0), max(age, 0.0)
+
     # -- internals ------------------------------------------------------------------------
     def _forget(self, n_frame: int, alive: set[int]) -> None:
         for tid in [
@@ -619,8 +764,22 @@ class PhoneMatcher:
                 tr_turn[:, m:] = imf.wrap_angle(heading[:, m:] - heading[:, :-m])
                 ph_turn = imf.phone_heading_change(imu, times, m)
                 terms["turn"] = C.turn_cost(tr_turn[:, win], ph_turn[:, win], speed[:, win])
+        if cfg.weight_learned > 0 and self.learned_cost is not None:
+            terms["learned"] = self.learned_cost.window_cost(
+                {
+                    "times": times,
+                    "track_range": tr_range,
+                    "track_pos": tr_pos,
+                    "imu": imu,
+                    "ftm": ftm,
+                    "rssi": rssi,
+                    "wifi_age": age,
+                    "window_frames": w,
+                }
+            )
         self._range_term = terms.get("range")
-        return C.combine_costs(terms, cfg.weights, {**C.NULL_COSTS, "range": cfg.null_range})
+        null = {**C.NULL_COSTS, "range": cfg.null_range, "learned": cfg.null_learned}
+        return C.combine_costs(terms, cfg.weights, null)
 
     def _assign(
         self, ids: NDArray[np.int64], phone_ids: list[str], combined: C.CombinedCost | None

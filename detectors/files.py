@@ -85,3 +85,66 @@ class FileDetector:
         if self.min_score > -np.inf and len(dets):
             dets = dets[dets.scores >= self.min_score]
         return dets
+
+
+class ScoreNormalized:
+    """Wraps a detector and maps its scores through `norm` (e.g. `rank_scores(file_scores)`).
+
+    `detect(frame, frame_index)` returns the inner detections with scores `norm(scores)`.
+    `.detector` is the wrapped one (as `WithDepth` does), so callers can find a FileDetector.
+    """
+
+    def __init__(self, detector: object, norm: Callable[[np.ndarray], np.ndarray]) -> None:
+        self.detector = detector
+        self.norm = norm
+
+    def detect(self, frame: np.ndarray | None, frame_index: int) -> Detections:
+        d = self.detector.detect(frame, frame_index)  # type: ignore[attr-defined]
+        if not len(d):
+            return d
+        return Detections(d.boxes, self.norm(d.scores), d.classes, d.depth)
+
+
+def base_file_detector(detector: object) -> FileDetector | None:
+    """The FileDetector inside wrappers (WithDepth, ScoreNormalized), or None."""
+    base = detector
+    while not isinstance(base, FileDetector) and hasattr(base, "detector"):
+        base = base.detector
+    return base if isinstance(base, FileDetector) else None
+
+
+def normalize_scores(detector: object, score_norm: str = "auto", where: object = "") -> object:
+    """Put a detector's scores on the tracker's 0-1 scale.
+
+    Args:
+        detector: any Detector (possibly wrapped).
+        score_norm: "auto" keeps a detection file whose scores lie in [0, 1] and maps any
+            other scale (MOT15's public ACF scores run about -1..140) to its mid-rank within
+            the file; "rank" always ranks; "none" keeps raw scores (with a warning when off
+            scale). Image detectors already give 0-1 scores and are returned as they are.
+        where: the sequence path, for messages.
+
+    Raises:
+        ValueError: an unknown mode, or "rank" without a detection file.
+    """
+    import warnings
+
+    if score_norm not in ("auto", "none", "rank"):
+        raise ValueError(f"score_norm must be auto, none or rank, got {score_norm!r}")
+    base = base_file_detector(detector)
+    if base is None:
+        if score_norm == "rank":
+            raise ValueError("--score-norm rank needs a detection file (the whole file's scores)")
+        return detector
+    scores = base.table.scores
+    off_scale = bool(len(scores)) and (scores.min() < 0.0 or scores.max() > 1.0)
+    if score_norm == "rank" or (score_norm == "auto" and off_scale):
+        return ScoreNormalized(detector, rank_scores(scores))
+    if off_scale:
+        warnings.warn(
+            f"{where}: detection scores outside [0, 1] ({scores.min():g}..{scores.max():g}) "
+            "used raw (--score-norm none); the tracker's thresholds assume 0-1 scores",
+            UserWarning,
+            stacklevel=2,
+        )
+    return detector

@@ -3,13 +3,16 @@ on real MOT15 sequences (shared data)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 
 from trackfuse.cli import main
-from trackfuse.commands.track import rank_scores, track_sequence
+from trackfuse.commands.track import track_sequence
 from trackfuse.datasets import DetectionTable, SeqInfo, read_tracks_csv, write_sequence
+from trackfuse.detectors.files import rank_scores
 from trackfuse.metrics.evaluate import evaluate_folder
 from trackfuse.types import Source, State
 
@@ -120,8 +123,9 @@ def test_bad_input_gives_clear_errors(tmp_path, capsys) -> None:
     assert main(["track", str(seq), "--out", str(tmp_path / "o"), "--detector", "hog"]) == 1
     assert "needs frames" in capsys.readouterr().err
     assert main(["track", str(seq), "--out", str(tmp_path / "o"), "--workers", "0"]) == 1
-    with pytest.raises(SystemExit):
-        main(["track", str(seq), "--out", str(tmp_path / "o"), "--infill", "cubic"])
+    # An --infill that is neither a known filler nor an existing checkpoint file.
+    assert main(["track", str(seq), "--out", str(tmp_path / "o"), "--infill", "cubic"]) == 1
+    assert "no such checkpoint" in capsys.readouterr().err
 
 
 # Regression gate on real data: HOTA / IDF1 of the default settings with the sequences'
@@ -139,3 +143,31 @@ def test_regression_gate_on_mot15(shared_data, tmp_path, name) -> None:
     hota, idf1 = GATE[name]
     assert m["HOTA"] >= hota - 0.005, m["HOTA"]
     assert m["IDF1"] >= idf1 - 0.005, m["IDF1"]
+
+
+def test_phones_flag_routes_through_the_fusion_pipeline(tmp_path: Path) -> None:
+    # A simulated campus scene has phones/: by default the pipeline matches them and
+    # tracks.csv carries phone ids; --no-phones gives the camera-only tracker, no phone ids.
+    from trackfuse.cli import main
+    from trackfuse.datasets import read_tracks_csv
+    from trackfuse.sim import simulate_scene, write_scene
+
+    seq = tmp_path / "campus"
+    write_scene(simulate_scene("campus", 3, frames=150, render=False), seq, video=False)
+    assert main(["track", str(seq), "--out", str(tmp_path / "with"), "--no-progress"]) == 0
+    assert main(["track", str(seq), "--out", str(tmp_path / "without"), "--no-phones",
+                 "--no-progress"]) == 0  # fmt: skip
+    with_phones = read_tracks_csv(tmp_path / "with" / "tracks.csv")
+    without = read_tracks_csv(tmp_path / "without" / "tracks.csv")
+    assert any(t.phone_id for t in with_phones)
+    assert not any(t.phone_id for t in without)
+
+
+def test_unknown_checkpoint_is_a_clear_error(tmp_path: Path) -> None:
+    from trackfuse.cli import main
+    from trackfuse.sim import simulate_scene, write_scene
+
+    seq = tmp_path / "campus"
+    write_scene(simulate_scene("campus", 3, frames=30, render=False), seq, video=False)
+    missing = tmp_path / "nope.pt"
+    assert main(["track", str(seq), "--out", str(tmp_path / "o"), "--infill", str(missing)]) == 1

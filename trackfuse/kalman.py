@@ -268,7 +268,16 @@ def predict_factored(mean: F64, cov: F64, dt: float, noise: KalmanNoise) -> tupl
     d = float(dt)
     if not d >= 0 or d == np.inf:  # also rejects NaN
         raise ValueError(f"dt must be finite seconds >= 0, got {dt}")
-    f, a, q = _factored_step(d, noise.proc_pos, noise.proc_vel)
+    return predict_factored_unchecked(mean, cov, d, noise)
+
+
+def predict_factored_unchecked(
+    mean: F64, cov: F64, dt: float, noise: KalmanNoise
+) -> tuple[F64, F64]:
+    """`predict_factored` without the dt check, for a caller that has checked dt (a finite
+    float >= 0) itself: the tracker's per-frame step, where each skipped check is a
+    measurable share of the ~50 us a frame costs at a few boxes. Same arithmetic."""
+    f, a, q = _factored_step(dt, noise.proc_pos, noise.proc_vel)
     s2 = mean.take(_SIZE4, axis=1)  # (N, 4) [w, h, w, h] before the step
     s2 *= s2
     np.maximum(s2, MIN_SIZE_PX**2, out=s2)
@@ -285,9 +294,15 @@ def update_factored(mean: F64, cov: F64, boxes: ArrayLike, noise: KalmanNoise) -
     cheaper than 3-D broadcasts for the few tracks of a frame).
     """
     z = np.asarray(boxes, dtype=np.float64).reshape(-1, DIM_Z)
+    if len(z) != len(mean):
+        raise ValueError(f"update: {len(mean)} tracks but {len(z)} boxes")
+    return update_factored_unchecked(mean, cov, z, noise)
+
+
+def update_factored_unchecked(mean: F64, cov: F64, z: F64, noise: KalmanNoise) -> tuple[F64, F64]:
+    """`update_factored` for a caller that passes z as a float64 (N, 4) array (it may be a
+    column slice) aligned with mean (N, 8): no conversion or check. Same arithmetic."""
     n = len(z)
-    if n != len(mean):
-        raise ValueError(f"update: {len(mean)} tracks but {n} boxes")
     c = cov.reshape(n, 3 * DIM_Z)
     s_inv = z.take(_SIZE4, axis=1)
     s_inv *= s_inv

@@ -28,7 +28,12 @@ convention (lost tracks are not reported), so a tracker's guess never counts as 
 
 Offline (`run(sequence)`): steps through a sequence folder, then `finish()` returns every
 track with its interior gaps filled by the tracker's `finalize(infiller)` in one batched call
-and its trailing hidden span replaced by the online phone extension.
+and its trailing hidden span replaced by the online phone extension; tracks that carry the
+same phone one after the other are then joined into one id (the re-identification the online
+matcher missed, e.g. after an occlusion longer than the tracker's buffer) and the gap between
+them is filled (`PipelineConfig.stitch_by_phone`). Measured on the simulated campus test scene
+(seed 2000000, camera + phones + linear): IDF1 0.555 -> 0.604, IDSW 14 -> 13; on the other
+scenes and the derived MOT17 sequences tried it changed nothing or helped a little.
 
 Windows longer than a learned model's length: `SpanWindowInfiller` cuts each hidden span out
 of a long track with context around it, so a fixed-length model (LTrajDiff's 50 frames) fills
@@ -356,10 +361,11 @@ def load_infiller(
             )
     if not path.is_file():
         raise FileNotFoundError(f"{path}: predictor checkpoint not found")
-    from trackfuse.predictor.infiller import PredictorInfiller
+    from trackfuse.predictor.infiller import LTrajDiffInfiller, PredictorInfiller
 
+    cls = LTrajDiffInfiller if name.lower() == "ltrajdiff" else PredictorInfiller
     try:
-        inner = PredictorInfiller(path, samples=samples, seed=seed, threads=threads)
+        inner = cls(path, samples=samples, seed=seed, threads=threads)
     except (RuntimeError, EOFError, OSError, KeyError) as exc:  # torch's unpickling errors
         raise ValueError(f"{path}: not a readable predictor checkpoint ({exc})") from exc
     length = int(inner.cfg.length)
@@ -571,39 +577,61 @@ class Pipeline:
             return tracks
         out = [result[t.track_id] for t in tracks if t.track_id not in gone]
         if self.infiller is not None:
-            out = [self._fill_holes(t, times) if t.track_id in joined else t for t in out]
+            todo = [t for t in out if t.track_id in joined]
+            done = {t.track_id: t for t in self._fill_holes(todo, times)}
+            out = [done.get(t.track_id, t) for t in out]
         return out
 
-    def _fill_holes(self, track: Track, times: F64) -> Track:
-        """Fill the missing frames of one stitched track with the infiller (one call)."""
-        span = np.arange(track.frames[0], track.frames[-1] + 1)
-        n = len(span)
-        pos = track.frames - span[0]
-        lay = np.full((1, n, 5), np.nan)
-        mask = np.zeros((1, n), bool)
-        obs = track.state == State.OBSERVED
-        lay[0, pos[obs]] = track.layouts[obs]
-        mask[0, pos[obs]] = True
-        phone = None
-        if track.phone_id and self._phone_frames:
-            phone = np.full((1, n, N_PHONE), np.nan)
-            for j, f in enumerate(span):
-                pf = self._phone_frames[f - 1] if f - 1 < len(self._phone_frames) else None
-                if pf is not None and track.phone_id in set(pf.ids.tolist()):
-                    phone[0, j] = pf.features()[pf.index_of(track.phone_id)]
-        batch = InfillBatch(lay, mask, times[span - 1][None], np.ones((1, n), bool), phone,
-                            self.tracker.image_size)  # fmt: skip
+    def _fill_holes(self, tracks: list[Track], times: F64) -> list[Track]:
+        """Fill the missing frames of stitched tracks with the infiller, all in one call."""
+        spans = [np.arange(t.frames[0], t.frames[-1] + 1) for t in tracks]
+        b, n_max = len(tracks), max(len(s) for s in spans)
+        lay = np.full((b, n_max, 5), np.nan)
+        mask = np.zeros((b, n_max), bool)
+        valid = np.zeros((b, n_max), bool)
+        tt = np.zeros((b, n_max))
+        phone = np.full((b, n_max, N_PHONE), np.nan) if self._phone_frames else None
+        for i, (tr, span) in enumerate(zip(tracks, spans)):
+            n = len(span)
+            pos = tr.frames - span[0]
+            obs = tr.state == State.OBSERVED
+            lay[i, pos[obs]] = tr.layouts[obs]
+            mask[i, pos[obs]] = True
+            valid[i, :n] = True
+            tt[i, :n] = times[span - 1]
+            tt[i, n:] = tt[i, n - 1]
+            if phone is not None and tr.phone_id:
+                for j, f in enumerate(span):
+                    pf = self._phone_frames[f - 1] if f - 1 < len(self._phone_frames) else None
+                    if pf is not None and tr.phone_id in set(pf.ids.tolist()):
+                        phone[i, j] = pf.features()[pf.index_of(tr.phone_id)]
+        batch = InfillBatch(lay, mask, tt, valid, phone, self.tracker.image_size)
         self.fill_calls += 1
         res = self.infiller.fill(batch)  # type: ignore[union-attr]
-        filled = np.asarray(res.layouts, np.float64)[0]
-        sp = None if res.spread is None else np.asarray(res.spread, np.float64)[0]
+        filled_all = np.asarray(res.layouts, np.float64)
+        sp_all = None if res.spread is None else np.asarray(res.spread, np.float64)
+        return [
+            self._with_holes(
+                tr,
+                span,
+                filled_all[i, : len(span)],
+                None if sp_all is None else sp_all[i, : len(span)],
+            )  # fmt: skip
+            for i, (tr, span) in enumerate(zip(tracks, spans))
+        ]
+
+    def _with_holes(
+        self, track: Track, span: NDArray[np.int64], filled: F64, sp: F64 | None
+    ) -> Track:
+        """`track` plus the filled frames of `span` it lacked (source predicted)."""
+        n = len(span)
         holes = np.ones(n, bool)
-        holes[pos] = False
+        holes[track.frames - span[0]] = False
         holes &= np.isfinite(filled[:, :4]).all(axis=1) & (filled[:, 2] > 0) & (filled[:, 3] > 0)
         if not holes.any():
             return track
         h = np.flatnonzero(holes)
-        new_lay = filled[h]
+        new_lay = filled[h].copy()
         depth_known = np.isfinite(track.layouts[:, 4])
         if not np.isfinite(new_lay[:, 4]).all() and depth_known.any():
             new_lay[:, 4] = np.where(
@@ -611,7 +639,6 @@ class Pipeline:
                 new_lay[:, 4],
                 np.interp(span[h], track.frames[depth_known], track.layouts[depth_known, 4]),
             )
-        base_sp = _spread_of(track)
         new_sp = sp[h] if sp is not None else np.full((len(h), 5), np.nan)
         frames = np.r_[track.frames, span[h]]
         order = np.argsort(frames, kind="stable")
@@ -625,7 +652,7 @@ class Pipeline:
             np.r_[track.state, states].astype(np.int8)[order],
             np.r_[track.source, np.full(len(h), Source.PREDICTED)].astype(np.int8)[order],
             phone_id=track.phone_id,
-            spread=np.r_[base_sp, new_sp][order],
+            spread=np.r_[_spread_of(track), new_sp][order],
         )
 
     def flush(self) -> list[FrameResult]:
@@ -931,12 +958,9 @@ def _concat_tracks(a: Track, b: Track, end: int) -> Track:
 
 
 def _is_file_detector(det: Any) -> bool:  # noqa: ANN401
-    from trackfuse.detectors.files import FileDetector
+    from trackfuse.detectors.files import base_file_detector
 
-    base = det
-    while not isinstance(base, FileDetector) and hasattr(base, "detector"):
-        base = base.detector
-    return isinstance(base, FileDetector)
+    return base_file_detector(det) is not None
 
 
 # ----------------------------------------------------------------------------- one call
@@ -953,6 +977,7 @@ def build_pipeline(
     seed: int = 0,
     depth: str = "none",
     tracker_config: Any = None,  # noqa: ANN401
+    score_norm: str = "auto",
 ) -> Pipeline:
     """A Pipeline for an open `Sequence`: detector spec (and `depth` spec, see
     trackfuse.detectors.factory), tracker sized to the sequence (`tracker_config`, default
@@ -960,16 +985,20 @@ def build_pipeline(
     infiller of `infill` (see `load_infiller`).
 
     `max_gap_s` (default: the track buffer, or 10 s with phones, since re-identification
-    bridges long occlusions) bounds the gaps the filler fills."""
+    bridges long occlusions) bounds the gaps the filler fills. `score_norm` puts detection-file
+    scores on the tracker's 0-1 scale (trackfuse.detectors.files.normalize_scores)."""
     from trackfuse.association.matcher import PhoneMatcher
     from trackfuse.detectors.factory import make_detector
+    from trackfuse.detectors.files import normalize_scores
     from trackfuse.tracker import Tracker, TrackerConfig
 
     info = seq.info
     use_phones = bool(phones) and (seq.imu is not None or seq.wifi is not None)
     cfg = tracker_config if tracker_config is not None else TrackerConfig()
     gap = max_gap_s if max_gap_s is not None else (10.0 if use_phones else cfg.track_buffer_s)
-    det = make_detector(detector, seq, depth=None if depth == "none" else depth)
+    det = normalize_scores(
+        make_detector(detector, seq, depth=None if depth == "none" else depth), score_norm, seq.path
+    )
     tracker = Tracker(cfg, image_size=info.image_size, frame_rate=info.frame_rate)
     matcher = None
     if use_phones:
@@ -994,6 +1023,7 @@ def track_sequence(
     tracker_config: Any = None,  # noqa: ANN401
     lag_frames: int = 10,
     progress: bool = False,
+    score_norm: str = "auto",
 ) -> dict[str, Any]:
     """Track one sequence folder with the full pipeline; write out_dir/tracks.txt, tracks.csv
     (and annotated.mp4 with `video`).
@@ -1002,8 +1032,8 @@ def track_sequence(
         infill: none | linear | kalman | ltrajdiff | a checkpoint path.
         phones: use phones/*.csv (matcher, re-identification, extensions) when present.
         checkpoint: LTrajDiff checkpoint for infill="ltrajdiff" (default: the shipped one).
-        detector, depth: trackfuse.detectors.factory specs ("file" reads det/det.txt; scores
-            are used as given, on the tracker's 0-1 scale).
+        detector, depth: trackfuse.detectors.factory specs ("file" reads det/det.txt).
+        score_norm: auto | rank | none, see trackfuse.detectors.files.normalize_scores.
         max_gap_s, tracker_config, lag_frames: see `build_pipeline` / `PipelineConfig`.
 
     Raises:
@@ -1021,7 +1051,7 @@ def track_sequence(
         pipe = build_pipeline(
             seq, detector=detector, infill=infill, phones=phones, checkpoint=checkpoint,
             max_gap_s=max_gap_s, depth=depth, tracker_config=tracker_config,
-            lag_frames=lag_frames,
+            lag_frames=lag_frames, score_norm=score_norm,
         )  # fmt: skip
         t0 = time.perf_counter()
         tracks = pipe.run(seq, progress=progress)

@@ -562,8 +562,17 @@ def run_recovery(
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """`trackfuse experiments recovery --out DIR` (registered by trackfuse.commands.experiments)."""
-    from trackfuse.commands.demo import _non_negative, _positive
 
+    def _count(lo: int):  # noqa: ANN202
+        def parse(text: str) -> int:
+            v = int(text)
+            if v < lo:
+                raise argparse.ArgumentTypeError(f"must be an integer >= {lo}, got {text}")
+            return v
+
+        return parse
+
+    _non_negative, _positive = _count(0), _count(1)
     p = subparsers.add_parser(
         "recovery",
         help="occlusion recovery: camera-only vs + filling vs + phones vs + LTrajDiff",

@@ -80,15 +80,20 @@ _TENTATIVE, _TRACKED, _LOST = (
     int(TrackStatus.TRACKED),
     int(TrackStatus.LOST),
 )
+# Columns of Tracker._obs and of the per-frame detection table (the same layout, so a matched
+# track's row is one copy of its detection's row).
+_OBS_T, _OBS_FRAME, _OBS_SCORE, _OBS_BOX = 0, 1, 2, 3
+_OBS_COLS = 7
 _OBSERVED, _OCCLUDED, _OUT = int(State.OBSERVED), int(State.OCCLUDED), int(State.OUT_OF_VIEW)
 _DETECTED, _KALMAN = int(Source.DETECTED), int(Source.KALMAN)
-assert (_OBSERVED, _OCCLUDED, _OUT, _DETECTED, _KALMAN, _TRACKED) == (
+assert (_OBSERVED, _OCCLUDED, _OUT, _DETECTED, _KALMAN, _TRACKED, _LOST) == (
     0,
     1,
     2,
     0,
     1,
     1,
+    2,
 )  # used below
 # Box conversions as (4, 4) matrices on row vectors: one matmul instead of four operations
 # (the same arithmetic as trackfuse.boxes, to rounding; tested equal).
@@ -412,16 +417,12 @@ _ARRAYS = (
     "_status",
     "_hits",
     "_first_t",
-    "_first_frame",
-    "_last_t",
-    "_last_frame",
-    "_score",
+    "_obs",
     "_depth",
     "_depth_rate",
     "_depth_t",
     "_phone",
     "_reid_done",
-    "_obs_box",
     "_cur_det",
     "_state",
 )
@@ -488,19 +489,38 @@ class Tracker:
         self._status = np.zeros(0, np.int8)
         self._hits = np.zeros(0, np.int64)
         self._first_t = np.zeros(0)
-        self._first_frame = np.zeros(0, np.int64)
-        self._last_t = np.zeros(0)
-        self._last_frame = np.zeros(0, np.int64)
-        self._score = np.zeros(0)
+        # The last observation, one row per track (one fancy assignment per frame instead of
+        # four): [t (s), frame number (exact in float64), score, cx, cy, w, h (the detection
+        # box, px)]. `_OBS_*` name the columns.
+        self._obs = np.zeros((0, _OBS_COLS))
         self._depth = np.zeros(0)
         self._depth_rate = np.zeros(0)
         self._depth_t = np.zeros(0)
         self._phone = np.zeros(0, dtype=object)
         self._reid_done = np.zeros(0, bool)
-        self._obs_box = np.zeros((0, 4))  # last observed [cx, cy, w, h] (for candidates)
         self._cur_det = np.zeros(0, np.int64)  # this frame's matched detection, -1 if none
         self._state = np.zeros(0, np.int8)  # State code this frame (observed/occluded/out)
         self._n_tentative = 0
+
+    @property
+    def _last_t(self) -> F64:
+        """(n,) seconds of each active track's last observation (a view of `_obs`)."""
+        return self._obs[:, _OBS_T]
+
+    @property
+    def _last_frame(self) -> I64:
+        """(n,) frame number of each active track's last observation (a copy)."""
+        return self._obs[:, _OBS_FRAME].astype(np.int64)
+
+    @property
+    def _score(self) -> F64:
+        """(n,) score of each active track's last detection (a view of `_obs`)."""
+        return self._obs[:, _OBS_SCORE]
+
+    @property
+    def _obs_box(self) -> F64:
+        """(n, 4) last detection box [cx, cy, w, h] px (a view of `_obs`)."""
+        return self._obs[:, _OBS_BOX:]
 
     def _keep(self, keep: NDArray[np.bool_]) -> None:
         for name in _ARRAYS:
@@ -544,20 +564,27 @@ class Tracker:
         dt = 0.0 if self.t is None else t - self.t
         self.frame, self.t = frame, t
 
-        # Usable detections: area of at least min_box_area (and > 0), score >= low_thresh.
+        # The detection table, one row per detection in `_obs`'s layout: [t, frame, score,
+        # cx, cy, w, h]. A matched track copies its detection's row in one assignment.
         det_xyxy = detections.boxes
-        det_score = detections.scores
         det_depth = detections.depth
-        det_cxcywh = det_xyxy @ _XYXY_TO_CXCYWH
-        det_area = det_cxcywh[:, 2] * det_cxcywh[:, 3]
-        usable = (det_area >= self._min_area) & (det_score >= cfg.low_thresh)
+        tab = np.empty((len(det_xyxy), _OBS_COLS))
+        np.matmul(det_xyxy, _XYXY_TO_CXCYWH, out=tab[:, _OBS_BOX:])
+        tab[:, _OBS_T : _OBS_FRAME + 1] = (t, frame)
+        tab[:, _OBS_SCORE] = detections.scores
+        det_area = tab[:, _OBS_BOX + 2] * tab[:, _OBS_BOX + 3]
+        # Usable detections: area of at least min_box_area (and > 0), score >= low_thresh.
+        usable = (det_area >= self._min_area) & (tab[:, _OBS_SCORE] >= cfg.low_thresh)
         if np.count_nonzero(usable) < len(usable):
             keep_det = usable.nonzero()[0]
-            det_xyxy, det_score, det_depth, det_cxcywh, det_area = (
-                det_xyxy[keep_det], det_score[keep_det], det_depth[keep_det],
-                det_cxcywh[keep_det], det_area[keep_det],
-            )  # fmt: skip
-        n, n_det = len(self._ids), len(det_score)
+            tab, det_xyxy, det_depth, det_area = (
+                tab[keep_det],
+                det_xyxy[keep_det],
+                det_depth[keep_det],
+                det_area[keep_det],
+            )
+        det_score = tab[:, _OBS_SCORE]
+        n, n_det = len(self._ids), len(tab)
         high = det_score >= cfg.high_thresh
 
         # 1. Predict every active track (lost ones carry no size velocity, see below).
@@ -568,7 +595,10 @@ class Tracker:
         has_tent = self._n_tentative > 0
         tentative = status == _TENTATIVE if has_tent else None
         if n:
-            self._mean, self._cov = kf.predict_factored(self._mean, self._cov, dt, cfg.noise)
+            # dt is finite and >= 0 (checked above): the unchecked step.
+            self._mean, self._cov = kf.predict_factored_unchecked(
+                self._mean, self._cov, dt, cfg.noise
+            )
             box = self._mean[:, :4]
             np.maximum(box[:, 2:], kf.MIN_SIZE_PX, out=box[:, 2:])
             t_xyxy = box @ _CXCYWH_TO_XYXY  # predicted boxes (and the hidden tracks' final ones)
@@ -612,41 +642,49 @@ class Tracker:
         hidden = matched < 0
         n_hit = n - int(np.count_nonzero(hidden))
         if n_hit:
-            sel = slice(None) if n_hit == n else (~hidden).nonzero()[0]
-            j = matched[sel]
-            z = det_cxcywh[j]
-            self._mean[sel], self._cov[sel] = kf.update_factored(
-                self._mean[sel], self._cov[sel], z, cfg.noise
-            )
+            if n_hit == n:  # every track matched: no row selection
+                sel = slice(None)
+                j = matched
+                obs = tab[j]
+                self._mean, self._cov = kf.update_factored_unchecked(
+                    self._mean, self._cov, obs[:, _OBS_BOX:], cfg.noise
+                )
+            else:
+                sel = (~hidden).nonzero()[0]
+                j = matched[sel]
+                obs = tab[j]
+                self._mean[sel], self._cov[sel] = kf.update_factored_unchecked(
+                    self._mean[sel], self._cov[sel], obs[:, _OBS_BOX:], cfg.noise
+                )
             if has_tent:  # hits only matter until confirmation
                 self._hits[sel] += 1
-            self._last_t[sel] = t
-            self._last_frame[sel] = frame
-            self._score[sel] = det_score[j]
-            self._obs_box[sel] = z
-            depth = det_depth[j]
-            if not np.isnan(np.fmax.reduce(depth)):  # some detection has a depth
-                self._update_depth(np.arange(n)[sel], depth, t)
+            self._obs[sel] = obs  # last t, frame, score and detection box
+            if not math.isnan(np.fmax.reduce(det_depth)):  # some detection has a depth
+                depth = det_depth[j]
+                if not math.isnan(np.fmax.reduce(depth)):  # some matched one has
+                    self._update_depth(np.arange(n)[sel], depth, t)
 
         # Lifecycle. Matched -> tracked (a lost track is re-found); unmatched -> lost, and
         # its size velocity is zeroed so a hidden box keeps its size (ByteTrack). Tentative
         # tracks stay tentative until min_hits observations; unmatched ones are removed.
         if n:
-            new_status = np.ones(n, np.int8)  # _TRACKED
             if n_hit < n:
-                miss = hidden.nonzero()[0]
-                self._mean[miss, 6:] = 0.0
-                new_status[miss] = _LOST
+                self._mean[hidden, 6:] = 0.0
                 state = hidden.astype(np.int8)  # _OCCLUDED where hidden
+                new_status = state + 1  # _TRACKED, _LOST where hidden
                 if self._image_wh is not None:  # out of view: mostly outside the image
                     inside = np.minimum(t_xyxy[:, 2:], self._image_wh)
                     inside -= np.maximum(t_xyxy[:, :2], 0.0)
                     np.maximum(inside, 0.0, out=inside)
                     out = inside[:, 0] * inside[:, 1] < cfg.out_of_view_fraction * t_area
                     state += out & hidden  # _OUT = _OCCLUDED + 1
+                # 7. Lost past the buffer (only unmatched tracks can be: the others were
+                # observed at t).
+                drop = self._obs[:, _OBS_T] < t - cfg.track_buffer_s
             else:
                 state = np.zeros(n, np.int8)
-            drop = self._last_t < t - cfg.track_buffer_s  # 7. lost past the buffer
+                new_status = state + 1  # all _TRACKED
+                drop = None
             if has_tent:
                 wait = tentative & ~hidden & (self._hits < cfg.min_hits)
                 new_status[wait] = _TENTATIVE
@@ -654,15 +692,18 @@ class Tracker:
                 if np.count_nonzero(promote):
                     self._confirmed.update(self._ids[promote].tolist())
                 dead_tent = tentative & hidden
-                drop |= dead_tent
                 self._n_tentative = int(np.count_nonzero(wait))
+                if drop is None:
+                    drop = dead_tent
+                else:
+                    drop |= dead_tent
                 expired = drop & ~dead_tent
             else:
                 expired = drop
             self._status = new_status
             self._state = state
             self._cur_det = matched
-            if np.count_nonzero(drop):
+            if drop is not None and np.count_nonzero(drop):
                 if np.count_nonzero(expired):
                     self._make_dormant(expired)  # re-identification candidates
                 self._keep(~drop)
@@ -671,26 +712,26 @@ class Tracker:
         if n_hit < n_det:
             born = np.flatnonzero(~used & (det_score >= self._birth_thresh))
             if len(born):
-                self._birth(det_cxcywh[born], det_score[born], det_depth[born], t, frame, born)
+                self._birth(tab[born], det_depth[born], t, frame, born)
 
         # Per-frame visibility and sources.
-        out = self._frame_output(det_cxcywh)
+        out = self._frame_output()
         self._phone_frames.append(phones)
         self._frame_times.append(t)
 
         # 8. The identity hook (may relabel young tracks and drop their old selves).
         if self.identity_hook is not None:
             self._call_hook(phones, out)
-            out = self._frame_output(det_cxcywh)
+            out = self._frame_output()
         self._hist.append(out[0])
         return out[1]
 
     # -- helpers of update ------------------------------------------------------------------
-    def _birth(
-        self, cxcywh: F64, score: F64, depth: F64, t: float, frame: int, det_rows: I64
-    ) -> None:
-        k = len(cxcywh)
-        mean, cov = kf.initiate_factored(cxcywh, self.config.noise)
+    def _birth(self, obs: F64, depth: F64, t: float, frame: int, det_rows: I64) -> None:
+        """New tracks from detection-table rows `obs` (k, 7) (the `_obs` layout, a fresh
+        array: it becomes the tracks' `_obs`), depths (k,) m and detection indices (k,)."""
+        k = len(obs)
+        mean, cov = kf.initiate_factored(obs[:, _OBS_BOX:], self.config.noise)
         ids = np.arange(self._next_id, self._next_id + k, dtype=np.int64)
         self._next_id += k
         first = self.frame == 1 and self.config.confirm_on_first_frame
@@ -707,16 +748,12 @@ class Tracker:
             "_status": st,
             "_hits": np.ones(k, np.int64),
             "_first_t": np.full(k, t),
-            "_first_frame": np.full(k, frame, np.int64),
-            "_last_t": np.full(k, t),
-            "_last_frame": np.full(k, frame, np.int64),
-            "_score": score,
+            "_obs": obs,
             "_depth": depth.copy(),
             "_depth_rate": np.full(k, np.nan),
             "_depth_t": np.where(np.isfinite(depth), t, np.nan),
             "_phone": np.full(k, "", dtype=object),
             "_reid_done": np.zeros(k, bool),
-            "_obs_box": cxcywh,
             "_cur_det": det_rows.astype(np.int64),
             "_state": np.zeros(k, np.int8),
         }
@@ -761,7 +798,7 @@ class Tracker:
             for key in d:
                 d[key] = d[key][fresh]
 
-    def _frame_output(self, det_cxcywh: F64) -> tuple[tuple, FrameTracks]:
+    def _frame_output(self) -> tuple[tuple, FrameTracks]:
         """(history record of all active tracks, FrameTracks of the confirmed ones)."""
         state = self._state
         hidden = state != _OBSERVED
@@ -769,15 +806,17 @@ class Tracker:
         if self.config.observed_box == "detection":
             cxcywh = cxcywh.copy()
             obs = np.flatnonzero(~hidden)
-            cxcywh[obs] = det_cxcywh[self._cur_det[obs]]
+            cxcywh[obs] = self._obs[obs, _OBS_BOX:]  # observed now: this frame's detection
         layouts = np.empty((len(cxcywh), 5))
         layouts[:, :4] = cxcywh
         layouts[:, 4] = self._depth
         source = hidden.view(np.int8)  # detected 0, kalman 1 (asserted at import)
-        source.flags.writeable = False
-        record = (self._ids.copy(), layouts, state, self._score.copy())
+        source.setflags(write=False)  # (cheaper than .flags.writeable = False)
+        # The ids array is shared, not copied: it is only ever replaced, never written
+        # (`_apply_reid` copies before relabelling).
+        record = (self._ids, layouts, state, self._obs[:, _OBS_SCORE].copy())
         for arr in record:  # shared with FrameTracks below: the history must not change
-            arr.flags.writeable = False
+            arr.setflags(write=False)
         ft = FrameTracks(
             self.frame, self.t, record[0], layouts, state, source, record[3],
             # Phones change in place only through the identity hook: copy only then.
@@ -896,6 +935,7 @@ class Tracker:
             for key in d:
                 d[key] = d[key][keep_d]
             row = self._ids == new_id
+            self._ids = self._ids.copy()  # the history shares (read-only) the old array
             self._ids[row] = old_id
             self._reid_done[row] = True
             if not self._phone[row][0] and old_id in self._phone_of:

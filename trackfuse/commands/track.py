@@ -27,13 +27,12 @@ import argparse
 import dataclasses
 import sys
 import time
-import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-from trackfuse.detectors.files import rank_scores
+from trackfuse.detectors.files import base_file_detector, normalize_scores
 
 __all__ = ["TrackRun", "register", "track_sequence"]
 
@@ -65,8 +64,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--infill",
         default="linear",
-        choices=("none", "linear", "kalman"),
-        help="gap filler for hidden spans (default linear)",
+        metavar="none|linear|kalman|ltrajdiff|CKPT",
+        help="gap filler for hidden spans: none, linear (default), kalman, ltrajdiff (the "
+        "shipped LTrajDiff checkpoint) or the path of a trained checkpoint (trackfuse train)",
+    )
+    p.add_argument(
+        "--phones",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="use the sequence's phones/imu.csv and wifi.csv when present: phone matching, "
+        "re-identification through occlusions, phone ids in tracks.csv (default on)",
     )
     p.add_argument(
         "--max-gap-s",
@@ -103,6 +110,7 @@ class TrackRun:
     tracks: int
     tracker_ms_median: float
     video: Path | None
+    timing: str = "tracker"  # what tracker_ms_median timed: "tracker" or "pipeline" (mean)
 
 
 def track_sequence(
@@ -117,42 +125,36 @@ def track_sequence(
     track_buffer_s: float | None = None,
     video: bool = False,
     progress: bool = True,
+    phones: bool = True,
 ) -> TrackRun:
-    """Track one sequence folder and write out_dir/tracks.txt, tracks.csv (+ annotated.mp4)."""
+    """Track one sequence folder and write out_dir/tracks.txt, tracks.csv (+ annotated.mp4).
+
+    Camera-only runs with a classic filler (none, linear, kalman) take the direct path here,
+    which also times tracker.update alone. With phones (the sequence has phone logs and
+    `phones`) or a learned filler (ltrajdiff or a checkpoint path) the whole fusion pipeline
+    runs (trackfuse.pipeline.track_sequence); its time per frame is the pipeline's.
+    """
     from tqdm import tqdm
 
     from trackfuse.datasets import Sequence, write_tracks
     from trackfuse.detectors.factory import make_detector
-    from trackfuse.detectors.files import FileDetector
     from trackfuse.infillers import make_infiller
     from trackfuse.tracker import Tracker, TrackerConfig
-    from trackfuse.types import Detections
 
     seq = Sequence.open(seq_path)
     info = seq.info
-    det = make_detector(detector, seq, depth=None if depth == "none" else depth)
-    base = det
-    while not isinstance(base, FileDetector) and hasattr(base, "detector"):
-        base = base.detector  # WithDepth wraps the detector
-    is_file = isinstance(base, FileDetector)
-    norm = None
-    if score_norm not in ("auto", "none", "rank"):
-        raise ValueError(f"score_norm must be auto, none or rank, got {score_norm!r}")
-    if is_file:
-        scores = base.table.scores
-        off_scale = bool(len(scores)) and (scores.min() < 0.0 or scores.max() > 1.0)
-        if score_norm == "rank" or (score_norm == "auto" and off_scale):
-            norm = rank_scores(scores)
-        elif off_scale:
-            warnings.warn(
-                f"{seq.path}: detection scores outside [0, 1] ({scores.min():g}.."
-                f"{scores.max():g}) used raw (--score-norm none); the tracker's thresholds "
-                "assume 0-1 scores",
-                UserWarning,
-                stacklevel=2,
-            )
-    elif score_norm == "rank":
-        raise ValueError("--score-norm rank needs a detection file (the whole file's scores)")
+    has_phones = seq.imu is not None or seq.wifi is not None
+    if (phones and has_phones) or infill not in ("none", "linear", "kalman"):
+        seq.close()
+        return _pipeline_run(
+            seq_path, out_dir, detector=detector, depth=depth, infill=infill,
+            max_gap_s=max_gap_s, score_norm=score_norm, track_buffer_s=track_buffer_s,
+            video=video, progress=progress, phones=phones,
+        )  # fmt: skip
+    det = normalize_scores(
+        make_detector(detector, seq, depth=None if depth == "none" else depth), score_norm, seq.path
+    )
+    is_file = base_file_detector(det) is not None
     cfg = TrackerConfig()
     if track_buffer_s is not None:
         cfg = dataclasses.replace(cfg, track_buffer_s=track_buffer_s)
@@ -166,8 +168,6 @@ def track_sequence(
     for k in tqdm(range(1, n + 1), desc=info.name, disable=not progress, leave=False):
         frame = seq.read_frame(k) if needs_image else None
         d = det.detect(frame, k)
-        if norm is not None and len(d):
-            d = Detections(d.boxes, norm(d.scores), d.classes, d.depth)
         t0 = time.perf_counter()
         tracker.update(d, None, float(times[k - 1]))
         ms[k - 1] = (time.perf_counter() - t0) * 1e3
@@ -190,6 +190,31 @@ def track_sequence(
         )
     seq.close()
     return TrackRun(info.name, out, n, len(tracks), float(np.median(ms)) if n else 0.0, video_path)
+
+
+def _pipeline_run(
+    seq_path: str | Path, out_dir: str | Path, *, track_buffer_s: float | None, **kw: object
+) -> TrackRun:
+    from trackfuse.pipeline import track_sequence as pipeline_track_sequence
+    from trackfuse.tracker import TrackerConfig
+
+    cfg = None
+    if track_buffer_s is not None:
+        cfg = dataclasses.replace(TrackerConfig(), track_buffer_s=track_buffer_s)
+    infill = str(kw.pop("infill"))
+    checkpoint = None
+    if infill not in ("none", "linear", "kalman", "ltrajdiff"):
+        checkpoint, infill = infill, "ltrajdiff"
+        if not Path(checkpoint).is_file():
+            raise FileNotFoundError(f"--infill {checkpoint}: no such checkpoint file")
+    res = pipeline_track_sequence(
+        seq_path, out_dir, infill=infill, checkpoint=checkpoint, tracker_config=cfg, **kw
+    )
+    ms = 1e3 * res["seconds"] / res["frames"] if res["frames"] else 0.0
+    video = Path(res["video"]) if res["video"] else None
+    return TrackRun(
+        res["name"], Path(out_dir), res["frames"], res["tracks"], ms, video, timing="pipeline"
+    )
 
 
 def _run_one(job: tuple[str, str, dict]) -> TrackRun:
@@ -227,6 +252,7 @@ def run_track(args: argparse.Namespace) -> int:
         "track_buffer_s": args.track_buffer_s,
         "video": args.video,
         "progress": not args.no_progress and args.workers == 1,
+        "phones": args.phones,
     }
     jobs = [(str(s), str(o), kw) for s, o in zip(seqs, outs)]
     show = not args.no_progress and len(jobs) > 1
@@ -239,8 +265,9 @@ def run_track(args: argparse.Namespace) -> int:
     for r in runs:
         extra = f", video {r.video}" if r.video else ""
         print(
-            f"{r.name}: {r.frames} frames, {r.tracks} tracks, tracker {r.tracker_ms_median:.3f} "
-            f"ms/frame (median) -> {r.out_dir}{extra}",
+            f"{r.name}: {r.frames} frames, {r.tracks} tracks, {r.timing} "
+            f"{r.tracker_ms_median:.3f} ms/frame ({'median' if r.timing == 'tracker' else 'mean'})"
+            f" -> {r.out_dir}{extra}",
             file=sys.stdout,
         )
     return 0
