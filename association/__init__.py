@@ -1,4 +1,8 @@
-"""Cost matrices, the assignment solver, and camera-track <-> phone matching."""
+"""Cost matrices, the assignment solver, and camera-track <-> phone matching.
+
+The learned X-Translator cost (torch) lives in `trackfuse.association.xtranslator` and the
+experiment suite in `trackfuse.association.experiments`; neither is imported here.
+"""
 
 from trackfuse.association.assignment import linear_assignment
 from trackfuse.association.costs import (
@@ -11,10 +15,16 @@ from trackfuse.association.costs import (
     turn_cost,
 )
 from trackfuse.association.geometry import PinholeCamera, ground_positions, track_range
-from trackfuse.association.matcher import MatcherConfig, PhoneMatcher, phone_frame_from_arrays
+from trackfuse.association.matcher import (
+    LearnedCost,
+    MatcherConfig,
+    PhoneMatcher,
+    phone_frame_from_arrays,
+)
 
 __all__ = [
     "CombinedCost",
+    "LearnedCost",
     "MatcherConfig",
     "PhoneMatcher",
     "PinholeCamera",

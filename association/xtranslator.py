@@ -508,3 +508,32 @@ def train_xtranslator(
             f"owners {res.owner_cost:.3f} vs others {res.other_cost:.3f} -> {out}"
         )
     return res
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m trackfuse.association.xtranslator --data DIR... --out X.pt` (the body that
+    `trackfuse train --model xtranslator` runs)."""
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="python -m trackfuse.association.xtranslator",
+        description="Train the X-Translator learned phone-matching cost on sequence folders.",
+    )
+    p.add_argument("--data", required=True, nargs="+", help="sequence folders or corpus splits")
+    p.add_argument("--val-data", nargs="+", default=None, help="validation folders")
+    p.add_argument("--out", required=True, help="checkpoint to write (.pt)")
+    p.add_argument("--epochs", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-minutes", type=float, default=0.0)
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    args = p.parse_args(argv)
+    torch.set_num_threads(max(1, args.threads))
+    train_xtranslator(args.data, args.out, val_data=args.val_data, epochs=args.epochs,
+                      seed=args.seed, max_minutes=args.max_minutes)  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, field
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
 from trackfuse.predictor.model import LAYOUT_DIM, encoder
 from trackfuse.predictor.windows import _check_bounds
 

@@ -20,12 +20,12 @@ from typing import Any
 
 import torch
 import torch.nn as nn
+
+from trackfuse.io_atomic import atomic_path
 from trackfuse.predictor.baselines import REGRESSION_MODELS, BaselineConfig, build_baseline
 from trackfuse.predictor.model import LTrajDiff, LTrajDiffConfig, mid_config
 from trackfuse.predictor.normalize import Normalizer
 from trackfuse.predictor.windows import WindowConfig
-
-from trackfuse.io_atomic import atomic_path
 
 FORMAT = "trackfuse-predictor"
 VERSION = 1

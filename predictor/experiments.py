@@ -32,16 +32,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from trackfuse.predictor.checkpoint import DIFFUSION_MODELS, load_checkpoint, read_payload
-from trackfuse.predictor.infiller import PredictorInfiller
-from trackfuse.predictor.model import random_mask
-from trackfuse.predictor.train import TrainConfig, train
-from trackfuse.predictor.windows import WindowConfig, Windows, load_windows, synthetic_windows
 
 from trackfuse.infill import InfillBatch, Infiller, InfillResult
 from trackfuse.infillers import KalmanInfiller, LinearInfiller
 from trackfuse.io_atomic import atomic_write_text
 from trackfuse.metrics.trajectory import iou_d, mse_t
+from trackfuse.predictor.checkpoint import DIFFUSION_MODELS, load_checkpoint, read_payload
+from trackfuse.predictor.infiller import PredictorInfiller
+from trackfuse.predictor.model import random_mask
+from trackfuse.predictor.train import TrainConfig, train
+from trackfuse.predictor.windows import WindowConfig, Windows, load_windows, synthetic_windows
 
 TABLE1_MODELS = (
     "linear",
@@ -105,7 +105,7 @@ class Protocol:
     eval_windows: int = 2000
     sampler_windows: int = 128
     samples: int = 1
-    ddim_steps: int = 10
+    ddim_steps: int = 5
     diffusion_steps: int = 1000
 
     @classmethod

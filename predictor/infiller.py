@@ -1,6 +1,6 @@
 """Trained predictors behind the one `Infiller` interface (trackfuse.infill).
 
-`PredictorInfiller` wraps any checkpoint: LTrajDiff and MID are sampled with DDIM (default 10
+`PredictorInfiller` wraps any checkpoint: LTrajDiff and MID are sampled with DDIM (default 5
 steps) or DDPM, the regression baselines run one forward pass. All windows of a call go through
 the network together (in chunks of `batch_size`), never one window at a time.
 
@@ -28,11 +28,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from trackfuse.predictor.checkpoint import Checkpoint, load_checkpoint
-from trackfuse.predictor.scheduler import DDIMScheduler, DDPMScheduler, sample_loop
 
 from trackfuse.channels import PHONE_CHANNELS
 from trackfuse.infill import InfillBatch, Infiller, InfillResult
+from trackfuse.predictor.checkpoint import Checkpoint, load_checkpoint
+from trackfuse.predictor.scheduler import DDIMScheduler, DDPMScheduler, sample_loop
 
 
 class PredictorInfiller(Infiller):
@@ -41,13 +41,16 @@ class PredictorInfiller(Infiller):
     Args:
         checkpoint: a loaded Checkpoint, or a path (None: the shipped LTrajDiff weights).
         sampler: "ddim" or "ddpm" (diffusion models only).
-        steps: DDIM steps (more is slower and, up to a point, more accurate).
+        steps: DDIM steps. Default 5: with the y_0-predicting default checkpoint fewer steps
+            were both faster and more accurate (sampler table: MSE-T 724 / 1077 / 1626 / 2329 /
+            7249 at 5 / 10 / 20 / 50 DDIM / 1000 DDPM steps); more steps add sample variance.
         samples: samples per window; > 1 gives their mean and the per-frame spread.
         eta: DDIM noise (0: deterministic).
         write_back: write the seen frames back after every reverse step (inpainting).
         seed: the sampler's noise seed (the same seed gives the same layouts).
         batch_size: windows per forward pass (times `samples`).
-        threads: torch threads while filling (0: leave torch's setting).
+        threads: torch threads while filling (default 1: small batches gain nothing from more,
+            and oversubscribed cores make them slower; 0 leaves torch's setting).
     """
 
     def __init__(
@@ -55,14 +58,14 @@ class PredictorInfiller(Infiller):
         checkpoint: Checkpoint | str | Path | None = None,
         *,
         sampler: str = "ddim",
-        steps: int = 10,
+        steps: int = 5,
         samples: int = 1,
         eta: float = 0.0,
         write_back: bool = True,
         seed: int = 0,
         batch_size: int = 256,
         device: str = "cpu",
-        threads: int = 0,
+        threads: int = 1,
     ) -> None:
         ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
         if samples < 1:
@@ -270,7 +273,7 @@ def load_infiller(path: str | Path | None = None, **kwargs) -> PredictorInfiller
 
 
 class LTrajDiffInfiller(PredictorInfiller):
-    """The LTrajDiff filler (DDIM, 10 steps by default); refuses a checkpoint of another model."""
+    """The LTrajDiff filler (DDIM, 5 steps by default); refuses a checkpoint of another model."""
 
     name = "ltrajdiff"
 

@@ -19,11 +19,11 @@ import time
 from pathlib import Path
 
 import torch
+
+from trackfuse.io_atomic import atomic_write_text
 from trackfuse.predictor.checkpoint import DEFAULT_WEIGHTS
 from trackfuse.predictor.train import TrainConfig, train
 from trackfuse.predictor.windows import WindowConfig, load_windows
-
-from trackfuse.io_atomic import atomic_write_text
 
 #: the model config of the shipped checkpoint (everything else: LTrajDiffConfig defaults)
 DEFAULT_OVERRIDES: dict = {"prediction_type": "sample"}

@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass, field
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
 from trackfuse.predictor.windows import _check_bounds
 
 LAYOUT_DIM = 5

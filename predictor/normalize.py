@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from numpy.typing import NDArray
+
 from trackfuse.predictor.windows import Windows
 
 LAYOUT_NAMES = ("cx", "cy", "w", "h", "depth")

@@ -30,6 +30,7 @@ from pathlib import Path
 import torch
 import torch.distributed as dist
 import torch.nn as nn
+
 from trackfuse.predictor.checkpoint import (
     MODEL_NAMES,
     build_model,

@@ -167,3 +167,25 @@ def test_factored_filter_equals_filterpy_and_full_form() -> None:
     assert (kf.position_std(cov) > 0).all()
     with pytest.raises(ValueError, match="dt"):
         kf.predict_factored(mean, cov, -1.0, NOISE)
+
+
+def test_unchecked_steps_equal_the_checked_ones() -> None:
+    # The tracker's hot path skips the checks, not the arithmetic: bit-identical results.
+    rng = np.random.default_rng(9)
+    boxes = _random_boxes(rng, 6)
+    mean, cov = kf.initiate_factored(boxes, NOISE)
+    for dt in (0.0, 1 / 30, 0.25):
+        a = kf.predict_factored(mean, cov, dt, NOISE)
+        b = kf.predict_factored_unchecked(mean, cov, dt, NOISE)
+        assert all(np.array_equal(x, y) for x, y in zip(a, b))
+        mean, cov = a
+        z = boxes + rng.normal(0, 3, boxes.shape)
+        a = kf.update_factored(mean, cov, z, NOISE)
+        b = kf.update_factored_unchecked(mean, cov, z, NOISE)
+        assert all(np.array_equal(x, y) for x, y in zip(a, b))
+        # a column slice of a wider table (how the tracker passes its detections)
+        table = np.zeros((6, 7))
+        table[:, 3:] = z
+        c = kf.update_factored_unchecked(mean, cov, table[:, 3:], NOISE)
+        assert all(np.array_equal(x, y) for x, y in zip(a, c))
+        mean, cov = a

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from trackfuse.predictor.experiments import fixed_masks
 
 from trackfuse.cli import main as cli_main
+from trackfuse.predictor.experiments import fixed_masks
 
 
 def test_fixed_masks() -> None:

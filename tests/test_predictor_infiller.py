@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+
+from trackfuse.infill import InfillBatch, Infiller
 from trackfuse.predictor.checkpoint import load_checkpoint
 from trackfuse.predictor.infiller import LTrajDiffInfiller, PredictorInfiller
 from trackfuse.predictor.train import TrainConfig, train
 from trackfuse.predictor.windows import synthetic_windows
-
-from trackfuse.infill import InfillBatch, Infiller
 
 TINY = {"d_model": 16, "d_ff": 32, "n_heads": 2, "n_enc_layers": 1, "n_dec_layers": 1,
         "diffusion_steps": 50}  # fmt: skip

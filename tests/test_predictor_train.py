@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+
+from trackfuse.cli import main as cli_main
 from trackfuse.predictor.checkpoint import load_checkpoint, read_payload, save_checkpoint
 from trackfuse.predictor.train import TrainConfig, evaluate_loss, parse_overrides, train
 from trackfuse.predictor.windows import synthetic_windows, write_synthetic_sequence
-
-from trackfuse.cli import main as cli_main
 
 TINY = {"d_model": 16, "d_ff": 32, "n_heads": 2, "n_enc_layers": 1, "n_dec_layers": 1,
         "diffusion_steps": 50}  # fmt: skip

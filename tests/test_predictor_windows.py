@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+
+from trackfuse.channels import IMU_CHANNELS, PHONE_CHANNELS
 from trackfuse.predictor.normalize import Normalizer, anchor_of
 from trackfuse.predictor.windows import (
     WindowConfig,
@@ -17,8 +19,6 @@ from trackfuse.predictor.windows import (
     windows_from_sequence,
     write_synthetic_sequence,
 )
-
-from trackfuse.channels import IMU_CHANNELS, PHONE_CHANNELS
 
 
 @pytest.mark.parametrize(

@@ -5,6 +5,9 @@ Per frame (`Tracker.update`), all numpy over the active tracks at once:
 
 1. Predict every active track by dt = t - t_prev (trackfuse.kalman). Lost tracks keep their
    centre velocity but not their size velocity (ByteTrack), so hidden boxes do not balloon.
+   If the identity hook has `detection_cost` and some track holds a phone, its penalties
+   (phone range against each detection) are weighted by `phone_cost_weight` and added to
+   those tracks' costs in every stage below (see `IdentityHook`).
 2. Stage 1: high-score detections (score >= high_thresh) against confirmed tracks, tracked
    and lost, on cost 1 - IoU * score (score fusion), gated at `match_thresh`.
 3. Stage 2: low-score detections (low_thresh <= score < high_thresh) against the tracks
@@ -30,12 +33,18 @@ Speed: active tracks are a struct of arrays (no per-track objects); the Kalman f
 in its exact factored form (trackfuse.kalman), one IoU matrix serves all three stages, and
 `_assign` skips the shared solver (trackfuse.association.assignment.linear_assignment) when
 the answer is provably the row-wise (or column-wise) minimum, i.e. whenever no two tracks
-want the same detection. About 0.1 ms per frame at 7 boxes, 0.2 ms at 45 (2-core CPU).
+want the same detection. At a few boxes per frame the cost is numpy's per-call overhead
+(~0.5 us a call), so the hot path counts calls: each track's last observation (t, frame,
+score, box) is one row of `_obs`, copied from a per-frame detection table in one assignment;
+the Kalman steps skip re-checking what update() checked; frames with at most
+`_SMALL_PAIRS` track-detection pairs are associated in plain Python floats (bit-identical).
+About 0.05 ms per frame at 1-3 boxes, 0.15 ms at 45 (2-core CPU, loaded).
 Memory: the history (a few small arrays per frame) grows with the sequence, for `finalize`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -122,6 +131,113 @@ def _iou(t_xyxy: F64, t_area: F64, d_xyxy: F64, d_area: F64) -> F64:
     return inter
 
 
+# Frames with at most this many track-detection pairs are associated in plain Python floats
+# (`_associate_small`): a few tracks and boxes cost more in numpy call overhead (~0.5 us per
+# call, ~25 calls) than in arithmetic. The result is the same to the bit (the same IEEE
+# operations in the same order; tested against the numpy path).
+_SMALL_PAIRS = 6
+_INF = math.inf
+
+
+def _assign_small(cost: list[list[float]], thresh: float) -> tuple[list[int], list[int]] | None:
+    """`_assign`'s two fast paths on a cost matrix given as lists (rows of floats, no NaN,
+    inf = forbidden): the matched (rows, cols), or None when both fast paths fail (a real
+    conflict, for the shared solver). Same answers as `_assign` (tested)."""
+    rows: list[int] = []
+    cols: list[int] = []
+    for i, row in enumerate(cost):
+        best = min(row, default=_INF)
+        if best <= thresh:
+            rows.append(i)
+            cols.append(row.index(best))  # first minimum, as argmin
+    if len(set(cols)) == len(cols):
+        return rows, cols
+    rows, cols = [], []
+    for j, col in enumerate(zip(*cost)):
+        best = min(col)
+        if best <= thresh:
+            cols.append(j)
+            rows.append(col.index(best))
+    if len(set(rows)) == len(rows):
+        return rows, cols
+    return None
+
+
+def _assign_lists(cost: list[list[float]], thresh: float) -> tuple[list[int], list[int]]:
+    """Matched (rows, cols) of `linear_assignment(cost, thresh)` for a list cost matrix."""
+    out = _assign_small(cost, thresh)
+    if out is None:
+        r, c = _assign(np.array(cost), thresh)
+        out = r.tolist(), c.tolist()
+    return out
+
+
+def _associate_small(
+    t_xyxy: F64, t_area: F64, d_xyxy: F64, d_area: F64, d_score: F64, high: NDArray[np.bool_],
+    status: NDArray[np.int8], has_tent: bool, cfg: TrackerConfig,
+) -> tuple[list[int], list[bool]]:  # fmt: skip
+    """Stages 1-3 of `Tracker.update` for a few tracks (n) and detections (D) in Python floats.
+
+    The same arithmetic as `_iou` and the numpy stages, operation by operation (so the same
+    bits; signed zeros may differ inside an IoU of 0, which gives the same cost 1.0). Returns
+    the matched detection per track (n,) (-1: none) and the used flag per detection (D,).
+    """
+    tb, ta = t_xyxy.tolist(), t_area.tolist()
+    db, da, sc, hi = d_xyxy.tolist(), d_area.tolist(), d_score.tolist(), high.tolist()
+    st = status.tolist()
+    n, n_det = len(tb), len(db)
+    iou = []
+    for (x1, y1, x2, y2), a in zip(tb, ta):
+        row = []
+        for (u1, v1, u2, v2), b in zip(db, da):
+            w = min(x2, u2) - max(x1, u1)
+            h = min(y2, v2) - max(y1, v1)
+            inter = (w if w > 0.0 else 0.0) * (h if h > 0.0 else 0.0)
+            row.append(inter / ((a + b) - inter))
+        iou.append(row)
+    fused = [[v * s for v, s in zip(row, sc)] for row in iou] if cfg.fuse_score else iou
+    matched = [-1] * n
+    used = [False] * n_det
+    # Stage 1: confirmed tracks vs high detections on 1 - IoU * score.
+    cost = [
+        [1.0 - v if h else _INF for v, h in zip(row, hi)]
+        if not (has_tent and s == _TENTATIVE)
+        else [_INF] * n_det
+        for row, s in zip(fused, st)
+    ]
+    r, c = _assign_lists(cost, cfg.match_thresh)
+    for i, j in zip(r, c):
+        matched[i] = j
+        used[j] = True
+    # Stage 2: tracked tracks still unmatched vs low detections on 1 - IoU.
+    if not all(hi) and len(r) < n:
+        rows = [s == _TRACKED and m < 0 for s, m in zip(st, matched)]
+        if any(rows):
+            cost = [
+                [_INF if h else 1.0 - v for v, h in zip(row, hi)] if ok else [_INF] * n_det
+                for row, ok in zip(iou, rows)
+            ]
+            r, c = _assign_lists(cost, cfg.low_match_thresh)
+            for i, j in zip(r, c):
+                matched[i] = j
+                used[j] = True
+    # Stage 3: tentative tracks vs the remaining high detections.
+    if has_tent:
+        free = [h and not u for h, u in zip(hi, used)]
+        if any(free):
+            cost = [
+                [1.0 - v if f else _INF for v, f in zip(row, free)]
+                if s == _TENTATIVE
+                else [_INF] * n_det
+                for row, s in zip(fused, st)
+            ]
+            r, c = _assign_lists(cost, cfg.unconfirmed_match_thresh)
+            for i, j in zip(r, c):
+                matched[i] = j
+                used[j] = True
+    return matched, used
+
+
 def _assign(cost: F64, thresh: float) -> tuple[I64, I64]:
     """Matched (rows, cols) of `linear_assignment(cost, thresh)`, with exact fast paths.
 
@@ -205,6 +321,13 @@ class TrackerConfig:
         reid_window_s: how long after its birth a track may still be re-identified with an
             older one by the identity hook.
         reid_memory_s: how long removed tracks stay re-identification candidates.
+        phone_cost_weight: weight of the identity hook's `detection_cost` penalties (units
+            of 1 - IoU per unit penalty) added to the association cost of tracks that hold a
+            phone, in every stage. At 1 (default) a pair with penalty >= 1 costs more than
+            every gate (all <= 1) and is gated out; smaller penalties tip close calls
+            between overlapping people. Raising it trusts the phones more than the boxes
+            (a wrong phone reading can then split a track); 0 turns the term off (the hook's
+            `detection_cost` is then not called).
         noise: the Kalman filter's noise levels.
     """
 
@@ -226,6 +349,7 @@ class TrackerConfig:
     keep_trailing_lost: bool = False
     reid_window_s: float = _field(2.0, 0.0, 3600.0, "re-identification window after birth")
     reid_memory_s: float = _field(600.0, 0.0, 1e9, "how long removed tracks stay candidates")
+    phone_cost_weight: float = _field(1.0, 0.0, 100.0, "weight of phone penalties in the cost")
     noise: kf.KalmanNoise = field(default_factory=kf.KalmanNoise)
 
     def __post_init__(self) -> None:
@@ -399,6 +523,24 @@ class IdentityHook(Protocol):
         between the old track's last observation and the young one's birth become hidden
         frames for the gap filler. Each old id may be used once; it must have been last seen
         before the young track was born.
+
+    Optional, looked up with getattr (a hook without it is camera-only in association):
+
+    detection_cost(snapshot, det_layouts, phones): called once per update, after the Kalman
+        prediction and before the first association stage, when some active track holds a
+        phone, there are detections and `TrackerConfig.phone_cost_weight` > 0. `snapshot`
+        holds all active tracks (tentative, tracked, lost) in the tracker's order, layouts
+        being their predictions and phone_ids the phone each holds (a lost track: the last
+        one it held); `det_layouts` (N, 5) are this frame's usable detections (after the
+        min-area / low-score filter, in order) as [cx, cy, w, h, depth] px / m (NaN depth
+        where unknown); `phones` is this frame's PhoneFrame or None. Returns a (K, N) array of
+        penalties, or None for no opinion: 0 = consistent with the track's phone, larger =
+        less consistent, in units comparable to 1 - IoU (1 = strongly inconsistent); NaN =
+        no opinion (0). Negative values count as 0, +inf forbids the pair. The tracker adds
+        `phone_cost_weight * penalty` to the cost of the rows of tracks that hold a phone, in
+        all stages (high-score matching of tracked and lost tracks, i.e. the re-finding of a
+        lost track; the low-score rescue; tentative tracks), so a track does not jump onto a
+        detection its phone contradicts when two people cross.
     """
 
     def on_frame(
@@ -603,7 +745,17 @@ class Tracker:
             np.maximum(box[:, 2:], kf.MIN_SIZE_PX, out=box[:, 2:])
             t_xyxy = box @ _CXCYWH_TO_XYXY  # predicted boxes (and the hidden tracks' final ones)
             t_area = box[:, 2] * box[:, 3]
-        if n and n_det:
+        # The identity hook's phone penalties (n, D), weighted, or None.
+        pen = None
+        if self.identity_hook is not None and n and n_det and cfg.phone_cost_weight > 0:
+            pen = self._phone_penalty(tab[:, _OBS_BOX:], det_depth, phones)
+        if n and n_det and pen is None and n * n_det <= _SMALL_PAIRS:  # in Python floats
+            m_list, u_list = _associate_small(
+                t_xyxy, t_area, det_xyxy, det_area, det_score, high, status, has_tent, cfg
+            )
+            matched = np.array(m_list, np.int64)
+            used = np.array(u_list, bool)
+        elif n and n_det:
             iou = _iou(t_xyxy, t_area, det_xyxy, det_area)  # (n, D)
             fused = iou * det_score if cfg.fuse_score else iou
             n_high = np.count_nonzero(high)
@@ -611,6 +763,8 @@ class Tracker:
             # 2. Stage 1: confirmed tracks (tracked + lost) vs high detections, cost
             #    1 - IoU * score; pairs outside the stage may not match (inf).
             cost = 1.0 - fused
+            if pen is not None:
+                cost += pen
             if has_tent:
                 cost[tentative] = np.inf
             if not all_high:
@@ -623,6 +777,8 @@ class Tracker:
                 rows = (status == _TRACKED) & (matched < 0)
                 if np.count_nonzero(rows):
                     cost = 1.0 - iou
+                    if pen is not None:
+                        cost += pen
                     cost[~rows] = np.inf
                     cost[:, high] = np.inf
                     r, c = _assign(cost, cfg.low_match_thresh)
@@ -632,6 +788,8 @@ class Tracker:
             free_high = high & ~used if has_tent else None
             if has_tent and np.count_nonzero(free_high):
                 cost = 1.0 - fused
+                if pen is not None:
+                    cost += pen
                 cost[~tentative] = np.inf
                 cost[:, ~free_high] = np.inf
                 r, c = _assign(cost, cfg.unconfirmed_match_thresh)
@@ -759,6 +917,41 @@ class Tracker:
         }
         for name in _ARRAYS:
             setattr(self, name, np.concatenate([getattr(self, name), new[name]]))
+
+    def _phone_penalty(
+        self, det_cxcywh: F64, det_depth: F64, phones: PhoneFrame | None
+    ) -> F64 | None:
+        """The identity hook's `detection_cost` for the active tracks (after prediction) and
+        the usable detections: (n, D) `phone_cost_weight * penalty` on the rows of tracks
+        that hold a phone (NaN and negative penalties 0), or None when the hook has no such
+        method, no track holds a phone, or the hook has no opinion."""
+        fn = getattr(self.identity_hook, "detection_cost", None)
+        if fn is None:
+            return None
+        phone = self._phone.copy()
+        if self._phone_of:  # a lost track still "holds" the phone it had when last seen
+            for i in np.flatnonzero((phone == "") & (self._status == _LOST)).tolist():
+                phone[i] = self._phone_of.get(int(self._ids[i]), "")
+        holds = phone != ""
+        if not holds.any():
+            return None
+        snap = dataclasses.replace(self.snapshot(), phone_ids=phone)
+        det_layouts = np.empty((len(det_cxcywh), 5))
+        det_layouts[:, :4] = det_cxcywh
+        det_layouts[:, 4] = det_depth
+        out = fn(snap, det_layouts, phones)
+        if out is None:
+            return None
+        pen = np.array(out, dtype=np.float64)  # a copy: the hook's array stays untouched
+        want = (len(self._ids), len(det_cxcywh))
+        if pen.shape != want:
+            raise ValueError(f"identity hook detection_cost returned {pen.shape}, expected {want}")
+        pen[np.isnan(pen) | (pen < 0.0)] = 0.0
+        pen[~holds] = 0.0
+        if not pen.any():
+            return None
+        pen *= self.config.phone_cost_weight  # > 0 here, so +inf stays +inf (never NaN)
+        return pen
 
     def _update_depth(self, rows: I64, depth: F64, t: float) -> None:
         """Exponential averages of depth and of its rate for the matched `rows` (NaN: none)."""
