@@ -25,19 +25,7 @@ import time
 import warnings
 from pathlib import Path
 
-
-def _positive(text: str) -> int:
-    v = int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return v
-
-
-def _non_negative(text: str) -> int:
-    v = int(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text}")
-    return v
+from trackfuse.commands import non_negative_int, positive_int
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -52,9 +40,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("--out", default="runs/demo", help="output folder (default %(default)s)")
-    p.add_argument("--seed", type=_non_negative, default=0, help="scene seed (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="scene seed (default 0)")
     p.add_argument(
-        "--frames", type=_positive, default=600, help="frames at 10 Hz (default %(default)s)"
+        "--frames", type=positive_int, default=600, help="frames at 10 Hz (default %(default)s)"
     )
     p.add_argument(
         "--preview-only",

@@ -6,23 +6,10 @@ import argparse
 import json
 import time
 
+from trackfuse.commands import non_negative_int, positive_int
 from trackfuse.sim.corpus import SPLIT_SEED_BASE, simulate_corpus
 from trackfuse.sim.scene import DEFAULT_FRAMES, scene_statistics, simulate_scene, write_scene
 from trackfuse.sim.world import PRESETS
-
-
-def _positive(text: str) -> int:
-    v = int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return v
-
-
-def _non_negative(text: str) -> int:
-    v = int(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text}")
-    return v
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -36,10 +23,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("out", help="the sequence folder to write")
     p.add_argument("--preset", choices=PRESETS, default="campus")
-    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument(
         "--frames",
-        type=_positive,
+        type=positive_int,
         default=DEFAULT_FRAMES,
         help="frames at 10 Hz (default %(default)s)",
     )
@@ -59,10 +46,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     c.add_argument("out")
     c.add_argument("--split", choices=tuple(SPLIT_SEED_BASE), required=True)
-    c.add_argument("--n", type=_non_negative, required=True, help="number of scenes")
+    c.add_argument("--n", type=non_negative_int, required=True, help="number of scenes")
     c.add_argument(
         "--frames",
-        type=_positive,
+        type=positive_int,
         default=None,
         help=f"frames per scene (default {DEFAULT_FRAMES})",
     )
