@@ -113,6 +113,14 @@ class MatcherConfig:
             used only when the matcher is given a `learned_cost`. 0 switches it off.
         null_learned: learned distance at which a window favours neither hypothesis (the
             distance is scaled so that 1 is about the midpoint between owners and others).
+        nlos_excess_m: extra FTM std (m, in quadrature) when the FTM range is longer than
+            the track's (a blocked line of sight lengthens FTM): `costs.range_cost`.
+            Raising it tolerates more blocking and tells a nearer lookalike from the owner
+            less well (on the simulator's train split, 1.5 m -> 0.75 m together with
+            nlos_bias_m 2.0 -> 0.25 m raised IDP from 0.895 to 0.928 on campus and from 0.759
+            to 0.845 on crowd; 0 / 0.5 was slightly better still, but assumes no blocking).
+        nlos_bias_m: systematic FTM lengthening (m) the range-bias term tolerates
+            (`costs.range_bias_cost`); the same trade-off over the bias window.
         detection_range_sigmas: for `detection_cost`, the range disagreement (in combined
             standard deviations) that costs 1, "strongly inconsistent". Raising it lets the
             phone veto fewer detections (fewer false vetoes from FTM outliers, fewer
@@ -127,7 +135,7 @@ class MatcherConfig:
     gate_min_frames: int = 3
     reid_score: float = 3.0
     distinct_margin: float = 0.0
-    competition: float = 0.8
+    competition: float = 0.85
     motion_window_s: float = 1.0
     weight_range: float = C.DEFAULT_WEIGHTS["range"]
     weight_bias: float = C.DEFAULT_WEIGHTS["bias"]
@@ -140,6 +148,8 @@ class MatcherConfig:
     null_range: float = C.NULL_COSTS["range"]
     forget_after_s: float = 600.0
     weight_learned: float = 0.0
+    nlos_excess_m: float = 0.75
+    nlos_bias_m: float = 0.25
     null_learned: float = C.NULL_COSTS["learned"]
     detection_range_sigmas: float = 3.0
 
@@ -173,6 +183,10 @@ class MatcherConfig:
             v = getattr(self, name)
             if not v > 0:
                 raise ValueError(f"{name} must be > 0, got {v}")
+        for name in ("nlos_excess_m", "nlos_bias_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v}")
         if self.receiver_height_m is not None and not (
             math.isfinite(self.receiver_height_m) and self.receiver_height_m >= 0
         ):
@@ -574,7 +588,7 @@ class PhoneMatcher:
         range (`geometry.track_range` on its layout) and r_ftm this frame's FTM reading of p
         (else p's latest reading within 2 s, aged by the time since). z = |d| / sigma with
         sigma^2 = max(ftm_std, 0.3)^2 + (0.05 r_cam)^2 + 0.3^2 + (1.4 m/s * wifi_age)^2,
-        plus 1.5^2 when d > 0 (blocked line of sight only lengthens FTM). The penalty is
+        plus nlos_excess_m^2 when d > 0 (blocked line of sight only lengthens FTM). The penalty is
         the Cauchy loss of the excess over one sigma, normalised so that
         `config.detection_range_sigmas` sigma costs 1:
             penalty = log(1 + max(z - 1, 0)^2) / log(1 + (detection_range_sigmas - 1)^2).
@@ -632,7 +646,7 @@ class PhoneMatcher:
             )  # (N,)
             d = r_ftm - r_cam
             with np.errstate(invalid="ignore"):
-                z = np.abs(d) / np.sqrt(np.where(d > 0, var + 1.5**2, var))
+                z = np.abs(d) / np.sqrt(np.where(d > 0, var + self.config.nlos_excess_m**2, var))
                 out[i] = np.log1p(np.maximum(z - 1.0, 0.0) ** 2) / norm
         return out
 
@@ -746,10 +760,17 @@ class PhoneMatcher:
                 ftm[:, win, 1],
                 age[:, win],
                 loss_scale=cfg.range_loss_scale,
+                nlos_excess_m=cfg.nlos_excess_m,
             )
         if cfg.weight_bias > 0:
             bw = slice(h - self._bias_frames, h)
-            bias = C.range_bias_cost(tr_range[:, bw], ftm[:, bw, 0], ftm[:, bw, 1], age[:, bw])
+            bias = C.range_bias_cost(
+                tr_range[:, bw],
+                ftm[:, bw, 0],
+                ftm[:, bw, 1],
+                age[:, bw],
+                nlos_bias_m=cfg.nlos_bias_m,
+            )
             # as much evidence as one W-frame window, however long the bias window is
             terms["bias"] = C.TermCost(bias.cost, bias.count * (w / self._bias_frames))
         if cfg.weight_rssi > 0:

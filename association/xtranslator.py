@@ -201,7 +201,9 @@ class XTranslatorCost:
         """
         times = np.asarray(window["times"], dtype=np.float64)
         w = int(window.get("window_frames", len(times)))
-        lag = self.config.lag_frames
+        # the baselines in seconds, whatever the sequence's frame rate
+        dt = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+        lag = max(2, round(self.config.lag_s / dt)) if dt > 0 else self.config.lag_frames
         tf = track_features(window["track_range"], window["track_pos"], times, lag)
         pf, pv = phone_features(window["imu"], window["ftm"], times, lag)
         return self.pair_cost(tf[:, -w:], pf[:, -w:], pv[:, -w:])
@@ -258,10 +260,9 @@ class XTranslatorCost:
 # ----------------------------------------------------------------------------- training
 @dataclass(frozen=True)
 class _Pairs:
-    """Owner pairs of a set of scenes: per pair, full-length features.
-
-    track (M, F, 6), phone (M, F, 4), valid (M, F, 4); scene (M,) index of the scene, so that
-    other phones of the same scene serve as negatives for calibration."""
+    """Owner pairs of a set of scenes, per pair full-length features: track (F, 6), phone
+    (F, 4), valid (F, 4), and the other phones of the same scene (values, valid), which
+    serve as negatives for the calibration."""
 
     track: list[F64]
     phone: list[F64]

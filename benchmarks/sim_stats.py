@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 
-from trackfuse.sim.scene import simulate_scene, scene_statistics
+from trackfuse.sim.scene import scene_statistics, simulate_scene
 
 
 def main(argv: list[str] | None = None) -> int:

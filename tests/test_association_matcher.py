@@ -373,7 +373,17 @@ def test_time_must_increase():
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("window_frames", 0), ("accept_score", -1.0), ("gate_cost", 0.0), ("weight_rssi", -0.1)],
+    [
+        ("window_frames", 0),
+        ("accept_score", -1.0),
+        ("gate_cost", 0.0),
+        ("weight_rssi", -0.1),
+        ("weight_learned", -1.0),
+        ("null_learned", 0.0),
+        ("detection_range_sigmas", 0.0),
+        ("nlos_excess_m", -0.5),
+        ("nlos_bias_m", float("nan")),
+    ],
 )
 def test_config_bounds(field, value):
     with pytest.raises(ValueError, match=field):

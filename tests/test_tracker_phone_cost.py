@@ -161,7 +161,10 @@ def test_weight_zero_no_opinion_and_no_phone_are_camera_only() -> None:
         )
 
     hook = RangeHook()
-    assert same(run_turn_back(hook, phone_cost_weight=0.0)[2]) and hook.calls == 0
+    run = run_turn_back(hook, phone_cost_weight=0.0, phone_cost_lost_weight=0.0)
+    assert same(run[2]) and hook.calls == 0
+    # Only the lost-track weight: the people never get lost here, so camera-only again.
+    assert same(run_turn_back(RangeHook(), phone_cost_weight=0.0)[2])
     nan_hook = ConstantHook(np.nan)  # NaN: no opinion, treated as 0
     assert same(run_turn_back(nan_hook)[2]) and nan_hook.calls > 0
     neg_hook = ConstantHook(-5.0)  # negative penalties count as 0 (no bonus)
@@ -182,10 +185,14 @@ def test_bad_penalty_shape_is_an_error() -> None:
         run_turn_back(ConstantHook(0.0, shape_delta=1))
 
 
-def test_config_bounds_of_the_weight() -> None:
+def test_config_bounds_of_the_weights() -> None:
     with pytest.raises(ValueError, match="phone_cost_weight"):
         TrackerConfig(phone_cost_weight=-1.0)
+    with pytest.raises(ValueError, match="phone_cost_lost_weight"):
+        TrackerConfig(phone_cost_lost_weight=float("nan"))
+    # Tracked tracks use the phone cost by default; lost tracks do not (it added switches).
     assert TrackerConfig().phone_cost_weight == 1.0
+    assert TrackerConfig().phone_cost_lost_weight == 0.0
 
 
 @pytest.mark.parametrize("drop_when_hidden", [False, True])
@@ -199,8 +206,8 @@ def test_lost_track_is_not_refound_on_a_person_its_phone_contradicts(
     With `drop_when_hidden` the hook takes the phone away from hidden tracks: the tracker
     still scores a lost track by the phone it last held."""
 
-    def run(hook: RangeHook | None) -> tuple[list, Tracker]:
-        trk = Tracker(TrackerConfig(), image_size=(W, H), frame_rate=FPS, identity_hook=hook)
+    def run(hook: RangeHook | None, **cfg: float) -> tuple[list, Tracker]:
+        trk = Tracker(TrackerConfig(**cfg), image_size=(W, H), frame_rate=FPS, identity_hook=hook)
         outs = []
         for k in range(24):
             rows, depth = [], []
@@ -223,9 +230,39 @@ def test_lost_track_is_not_refound_on_a_person_its_phone_contradicts(
     assert id_at(outs[10], 200.0) == 1  # camera only: B's box continues A's track ...
     assert id_at(outs[23], 330.0) != 1  # ... and A comes back under a new id
     hook = RangeHook(drop_when_hidden=drop_when_hidden)
-    outs, trk = run(hook)
+    outs, trk = run(hook, phone_cost_lost_weight=1.0)
     assert 1 not in outs[10].observed.ids.tolist()  # B's box is not given to A's track
     assert id_at(outs[23], 200.0) != 1  # B is someone else
     assert id_at(outs[23], 330.0) == 1  # A re-found under its own id
     phone_of = {t.track_id: t.phone_id for t in trk.finalize()}
     assert phone_of[1] == "phone-A" and phone_of[id_at(outs[23], 200.0)] == "phone-B"
+    # The lost-track term has its own weight: at 0 the re-finding is camera-only again.
+    outs, _ = run(RangeHook(drop_when_hidden=drop_when_hidden), phone_cost_lost_weight=0.0)
+    assert id_at(outs[10], 200.0) == 1
+
+
+def test_the_hook_sees_predicted_tracks_and_only_the_usable_detections() -> None:
+    seen: list[tuple[TrackSnapshot, np.ndarray]] = []
+
+    class Recorder(RangeHook):
+        def detection_cost(self, snapshot, det_layouts, phones):  # noqa: ANN001, ANN201
+            seen.append((snapshot, det_layouts.copy()))
+            return super().detection_cost(snapshot, det_layouts, phones)
+
+    trk = Tracker(TrackerConfig(), image_size=(W, H), frame_rate=FPS, identity_hook=Recorder())
+    trk.update(Detections(np.array([box(100.0)]), np.array([0.9]), depth=[5.0]))  # phone-A
+    assert not seen  # no track held a phone before this frame's association
+    # Frame 2: the person moved 10 px; a 0.05-score box (below low_thresh) and a 2x2 px box
+    # (below min_box_area) are dropped before association, so the hook sees one detection.
+    det = Detections(
+        np.array([box(110.0), box(400.0), [10.0, 10.0, 12.0, 12.0]]),
+        np.array([0.9, 0.05, 0.9]),
+        depth=[5.2, 7.0, np.nan],
+    )
+    out = trk.update(det)
+    snap, lay = seen[-1]
+    assert lay.shape == (1, 5)
+    np.testing.assert_allclose(lay[0], [110.0, 240.0, 40.0, 100.0, 5.2])
+    assert snap.ids.tolist() == [1] and snap.phone_ids.tolist() == ["phone-A"]
+    assert snap.frame == 2 and snap.layouts[0, 0] == pytest.approx(100.0)  # prediction (v=0)
+    assert out.phone_ids.tolist() == ["phone-A"]

@@ -38,7 +38,9 @@ want the same detection. At a few boxes per frame the cost is numpy's per-call o
 score, box) is one row of `_obs`, copied from a per-frame detection table in one assignment;
 the Kalman steps skip re-checking what update() checked; frames with at most
 `_SMALL_PAIRS` track-detection pairs are associated in plain Python floats (bit-identical).
-About 0.05 ms per frame at 1-3 boxes, 0.15 ms at 45 (2-core CPU, loaded).
+Median update() on a loaded 2-core CPU: ~0.05 ms at 1.4 boxes per frame, ~0.08 ms on
+MOT15 KITTI-13 / ETH-Sunnyday public detections (~3 boxes, with low scores and tentative
+tracks), ~0.16 ms at 50 boxes.
 Memory: the history (a few small arrays per frame) grows with the sequence, for `finalize`.
 """
 
@@ -326,8 +328,15 @@ class TrackerConfig:
             phone, in every stage. At 1 (default) a pair with penalty >= 1 costs more than
             every gate (all <= 1) and is gated out; smaller penalties tip close calls
             between overlapping people. Raising it trusts the phones more than the boxes
-            (a wrong phone reading can then split a track); 0 turns the term off (the hook's
-            `detection_cost` is then not called).
+            (a wrong phone reading can then split a track); 0 turns the term off for tracked
+            and tentative tracks.
+        phone_cost_lost_weight: the same weight for lost tracks (their re-finding in stage 1,
+            the lost-track stage); default 0 (off). Separate because a lost track's phone is older evidence
+            and a reappearing person's box (partly visible) gives a poorer range: on the
+            simulated campus test scenes with the matcher of this writing (phone IDP ~0.67)
+            the lost-track term at 1 added ID switches (86 against 67 with the cost off over
+            five scenes; 71 with this weight at 0), hence the default; with both weights 0 the
+            hook's `detection_cost` is not called.
         noise: the Kalman filter's noise levels.
     """
 
@@ -350,6 +359,7 @@ class TrackerConfig:
     reid_window_s: float = _field(2.0, 0.0, 3600.0, "re-identification window after birth")
     reid_memory_s: float = _field(600.0, 0.0, 1e9, "how long removed tracks stay candidates")
     phone_cost_weight: float = _field(1.0, 0.0, 100.0, "weight of phone penalties in the cost")
+    phone_cost_lost_weight: float = _field(0.0, 0.0, 100.0, "phone penalty weight, lost tracks")
     noise: kf.KalmanNoise = field(default_factory=kf.KalmanNoise)
 
     def __post_init__(self) -> None:
@@ -528,7 +538,8 @@ class IdentityHook(Protocol):
 
     detection_cost(snapshot, det_layouts, phones): called once per update, after the Kalman
         prediction and before the first association stage, when some active track holds a
-        phone, there are detections and `TrackerConfig.phone_cost_weight` > 0. `snapshot`
+        phone, there are detections and `TrackerConfig.phone_cost_weight` (lost tracks:
+        `phone_cost_lost_weight`) is > 0. `snapshot`
         holds all active tracks (tentative, tracked, lost) in the tracker's order, layouts
         being their predictions and phone_ids the phone each holds (a lost track: the last
         one it held); `det_layouts` (N, 5) are this frame's usable detections (after the
@@ -537,7 +548,8 @@ class IdentityHook(Protocol):
         penalties, or None for no opinion: 0 = consistent with the track's phone, larger =
         less consistent, in units comparable to 1 - IoU (1 = strongly inconsistent); NaN =
         no opinion (0). Negative values count as 0, +inf forbids the pair. The tracker adds
-        `phone_cost_weight * penalty` to the cost of the rows of tracks that hold a phone, in
+        `phone_cost_weight * penalty` (lost tracks: `phone_cost_lost_weight * penalty`) to
+        the cost of the rows of tracks that hold a phone, in
         all stages (high-score matching of tracked and lost tracks, i.e. the re-finding of a
         lost track; the low-score rescue; tentative tracks), so a track does not jump onto a
         detection its phone contradicts when two people cross.
@@ -731,9 +743,6 @@ class Tracker:
 
         # 1. Predict every active track (lost ones carry no size velocity, see below).
         status = self._status
-        matched = np.empty(n, np.int64)  # index of the matched usable detection, -1: none
-        matched.fill(-1)
-        used = np.zeros(n_det, bool)
         has_tent = self._n_tentative > 0
         tentative = status == _TENTATIVE if has_tent else None
         if n:
@@ -745,16 +754,28 @@ class Tracker:
             np.maximum(box[:, 2:], kf.MIN_SIZE_PX, out=box[:, 2:])
             t_xyxy = box @ _CXCYWH_TO_XYXY  # predicted boxes (and the hidden tracks' final ones)
             t_area = box[:, 2] * box[:, 3]
+        n_hit = None  # matched tracks, once counted
         # The identity hook's phone penalties (n, D), weighted, or None.
         pen = None
-        if self.identity_hook is not None and n and n_det and cfg.phone_cost_weight > 0:
+        if (
+            self.identity_hook is not None
+            and n
+            and n_det
+            and (cfg.phone_cost_weight > 0 or cfg.phone_cost_lost_weight > 0)
+        ):
             pen = self._phone_penalty(tab[:, _OBS_BOX:], det_depth, phones)
-        if n and n_det and pen is None and n * n_det <= _SMALL_PAIRS:  # in Python floats
+        small = n and n_det and pen is None and n * n_det <= _SMALL_PAIRS
+        if not small:
+            matched = np.empty(n, np.int64)  # index of the matched usable detection, -1: none
+            matched.fill(-1)
+            used = np.zeros(n_det, bool)
+        if small:  # the same stages in Python floats
             m_list, u_list = _associate_small(
                 t_xyxy, t_area, det_xyxy, det_area, det_score, high, status, has_tent, cfg
             )
             matched = np.array(m_list, np.int64)
-            used = np.array(u_list, bool)
+            n_hit = n - m_list.count(-1)
+            used = None  # built from u_list only if births need it
         elif n and n_det:
             iou = _iou(t_xyxy, t_area, det_xyxy, det_area)  # (n, D)
             fused = iou * det_score if cfg.fuse_score else iou
@@ -797,8 +818,11 @@ class Tracker:
                 used[c] = True
 
         # Kalman update of all matched tracks in one call.
-        hidden = matched < 0
-        n_hit = n - int(np.count_nonzero(hidden))
+        if n_hit is None:
+            hidden = matched < 0
+            n_hit = n - int(np.count_nonzero(hidden))
+        else:  # (the small path counted; the mask only matters for misses and tentatives)
+            hidden = matched < 0 if n_hit < n or has_tent else None
         if n_hit:
             if n_hit == n:  # every track matched: no row selection
                 sel = slice(None)
@@ -844,12 +868,13 @@ class Tracker:
                 new_status = state + 1  # all _TRACKED
                 drop = None
             if has_tent:
-                wait = tentative & ~hidden & (self._hits < cfg.min_hits)
+                seen_tent = tentative & ~hidden
+                wait = seen_tent & (self._hits < cfg.min_hits)
                 new_status[wait] = _TENTATIVE
-                promote = tentative & ~hidden & ~wait
+                promote = seen_tent ^ wait  # (wait is a subset of seen_tent)
                 if np.count_nonzero(promote):
                     self._confirmed.update(self._ids[promote].tolist())
-                dead_tent = tentative & hidden
+                dead_tent = tentative ^ seen_tent  # tentative & hidden
                 self._n_tentative = int(np.count_nonzero(wait))
                 if drop is None:
                     drop = dead_tent
@@ -868,12 +893,15 @@ class Tracker:
 
         # 6. Births from unmatched high detections.
         if n_hit < n_det:
+            if used is None:
+                used = np.array(u_list, bool)
             born = np.flatnonzero(~used & (det_score >= self._birth_thresh))
             if len(born):
                 self._birth(tab[born], det_depth[born], t, frame, born)
 
-        # Per-frame visibility and sources.
-        out = self._frame_output()
+        # Per-frame visibility and sources (every track observed when every track matched:
+        # the others were born now).
+        out = self._frame_output(all_observed=n_hit == n)
         self._phone_frames.append(phones)
         self._frame_times.append(t)
 
@@ -922,9 +950,10 @@ class Tracker:
         self, det_cxcywh: F64, det_depth: F64, phones: PhoneFrame | None
     ) -> F64 | None:
         """The identity hook's `detection_cost` for the active tracks (after prediction) and
-        the usable detections: (n, D) `phone_cost_weight * penalty` on the rows of tracks
-        that hold a phone (NaN and negative penalties 0), or None when the hook has no such
-        method, no track holds a phone, or the hook has no opinion."""
+        the usable detections: (n, D) `phone_cost_weight * penalty` (lost tracks:
+        `phone_cost_lost_weight`) on the rows of tracks that hold a phone (NaN and negative
+        penalties 0), or None when the hook has no such method, no track holds a phone
+        (with a positive weight), or the hook has no opinion."""
         fn = getattr(self.identity_hook, "detection_cost", None)
         if fn is None:
             return None
@@ -932,7 +961,9 @@ class Tracker:
         if self._phone_of:  # a lost track still "holds" the phone it had when last seen
             for i in np.flatnonzero((phone == "") & (self._status == _LOST)).tolist():
                 phone[i] = self._phone_of.get(int(self._ids[i]), "")
-        holds = phone != ""
+        cfg = self.config
+        weight = np.where(self._status == _LOST, cfg.phone_cost_lost_weight, cfg.phone_cost_weight)
+        holds = (phone != "") & (weight > 0)
         if not holds.any():
             return None
         snap = dataclasses.replace(self.snapshot(), phone_ids=phone)
@@ -950,7 +981,7 @@ class Tracker:
         pen[~holds] = 0.0
         if not pen.any():
             return None
-        pen *= self.config.phone_cost_weight  # > 0 here, so +inf stays +inf (never NaN)
+        pen *= weight[:, None]  # > 0 on the rows left, so +inf stays +inf (never NaN)
         return pen
 
     def _update_depth(self, rows: I64, depth: F64, t: float) -> None:
@@ -991,22 +1022,25 @@ class Tracker:
             for key in d:
                 d[key] = d[key][fresh]
 
-    def _frame_output(self) -> tuple[tuple, FrameTracks]:
-        """(history record of all active tracks, FrameTracks of the confirmed ones)."""
+    def _frame_output(self, all_observed: bool = False) -> tuple[tuple, FrameTracks]:
+        """(history record of all active tracks, FrameTracks of the confirmed ones).
+        `all_observed`: the caller knows every state is observed (sources all detected)."""
         state = self._state
-        hidden = state != _OBSERVED
+        hidden = None if all_observed else state != _OBSERVED
         cxcywh = self._mean[:, :4]
         if self.config.observed_box == "detection":
             cxcywh = cxcywh.copy()
-            obs = np.flatnonzero(~hidden)
+            obs = slice(None) if hidden is None else np.flatnonzero(~hidden)
             cxcywh[obs] = self._obs[obs, _OBS_BOX:]  # observed now: this frame's detection
         layouts = np.empty((len(cxcywh), 5))
         layouts[:, :4] = cxcywh
         layouts[:, 4] = self._depth
-        source = hidden.view(np.int8)  # detected 0, kalman 1 (asserted at import)
+        # detected 0, kalman 1 (asserted at import); all observed: zeros, like the states
+        source = state if hidden is None else hidden.view(np.int8)
         source.setflags(write=False)  # (cheaper than .flags.writeable = False)
-        # The ids array is shared, not copied: it is only ever replaced, never written
-        # (`_apply_reid` copies before relabelling).
+        # The ids array is shared, not copied: it is only ever replaced, never written in
+        # place (`_apply_reid` copies before relabelling). The scores are copied: a (n,)
+        # column, where sharing `_obs` would keep (n, 7) per frame in the history.
         record = (self._ids, layouts, state, self._obs[:, _OBS_SCORE].copy())
         for arr in record:  # shared with FrameTracks below: the history must not change
             arr.setflags(write=False)
