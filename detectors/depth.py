@@ -34,9 +34,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from trackfuse.detectors.base import Detector
 
 from trackfuse.datasets import CameraModel
+from trackfuse.detectors.base import Detector
 from trackfuse.types import Detections
 
 __all__ = [

@@ -25,12 +25,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from trackfuse.association.assignment import linear_assignment
-from trackfuse.detectors.base import Detector
-from trackfuse.detectors.depth import DepthEstimator
 
 from trackfuse import boxes as bx
+from trackfuse.association.assignment import linear_assignment
 from trackfuse.datasets import Sequence
+from trackfuse.detectors.base import Detector
+from trackfuse.detectors.depth import DepthEstimator
 
 __all__ = ["DepthErrors", "DetectionScores", "depth_errors", "evaluate_detector", "main"]
 

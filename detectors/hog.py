@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from trackfuse.detectors.base import PERSON_CLASS, as_bgr_uint8, nms
 
+from trackfuse.detectors.base import PERSON_CLASS, as_bgr_uint8, nms
 from trackfuse.types import Detections
 
 __all__ = ["HOGConfig", "HOGDetector", "TIGHTEN_MARGINS"]

@@ -48,8 +48,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from trackfuse.detectors.base import PERSON_CLASS, as_bgr_uint8
 
+from trackfuse.detectors.base import PERSON_CLASS, as_bgr_uint8
 from trackfuse.types import Detections
 
 __all__ = ["MOG2Config", "MOG2Detector"]

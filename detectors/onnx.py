@@ -31,9 +31,9 @@ from typing import Literal
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from trackfuse.detectors.base import as_bgr_uint8, nms
 
 from trackfuse import boxes as bx
+from trackfuse.detectors.base import as_bgr_uint8, nms
 from trackfuse.types import Detections
 
 __all__ = ["Letterbox", "ONNXConfig", "ONNXDetector", "decode_yolo", "letterbox"]

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from trackfuse.detectors import Detector, HOGDetector, MOG2Detector, as_bgr_uint8, nms
-from trackfuse.detectors.depth import HeightPriorDepth, WithDepth
 
 from trackfuse.datasets import CameraModel
+from trackfuse.detectors import Detector, HOGDetector, MOG2Detector, as_bgr_uint8, nms
+from trackfuse.detectors.depth import HeightPriorDepth, WithDepth
 
 
 @pytest.mark.parametrize(

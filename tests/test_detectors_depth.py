@@ -8,6 +8,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+
+from trackfuse.datasets import CameraModel
 from trackfuse.detectors import (
     ChainedDepth,
     DepthMapDepth,
@@ -15,8 +17,6 @@ from trackfuse.detectors import (
     HeightPriorDepth,
     WithDepth,
 )
-
-from trackfuse.datasets import CameraModel
 from trackfuse.types import Detections
 
 FX = FY = 800.0

@@ -8,8 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from trackfuse.detectors import FileDetector, HeightPriorDepth
-from trackfuse.detectors.evaluate import depth_errors, evaluate_detector, main
 
 from trackfuse.datasets import (
     CameraModel,
@@ -21,6 +19,8 @@ from trackfuse.datasets import (
     write_gt_depth,
     write_seqinfo,
 )
+from trackfuse.detectors import FileDetector, HeightPriorDepth
+from trackfuse.detectors.evaluate import depth_errors, evaluate_detector, main
 
 
 def _seq(tmp_path: Path) -> Path:

@@ -7,9 +7,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from trackfuse.detectors import HOGConfig, HOGDetector
 
 from trackfuse.boxes import iou_matrix
+from trackfuse.detectors import HOGConfig, HOGDetector
 
 # People in frame 1 of oxford_towncentre_clip_302f.mp4 (1920x1080), labelled by eye for this
 # test: (centre x, centre y, height) pixels.

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from trackfuse.detectors import MOG2Config, MOG2Detector
 
 from trackfuse.boxes import iou_matrix
+from trackfuse.detectors import MOG2Config, MOG2Detector
 
 W, H = 320, 240
 

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+
 from trackfuse.detectors import ONNXDetector, decode_yolo, letterbox
 from trackfuse.detectors.onnx import Letterbox
-
 from trackfuse.types import Detections
 
 NET_W, NET_H = 160, 128  # network input (width, height)

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from trackfuse.association.assignment import linear_assignment
-from trackfuse.detectors import GroundPlaneDepth, HeightPriorDepth, MOG2Detector
-from trackfuse.detectors.evaluate import depth_errors
 
+from trackfuse.association.assignment import linear_assignment
 from trackfuse.boxes import iou_matrix, tlwh_to_xyxy
 from trackfuse.datasets import CameraModel
+from trackfuse.detectors import GroundPlaneDepth, HeightPriorDepth, MOG2Detector
+from trackfuse.detectors.evaluate import depth_errors
 
 sim = pytest.importorskip("trackfuse.sim")
 

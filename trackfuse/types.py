@@ -58,7 +58,9 @@ class Source(IntEnum):
             ) from None
 
 
-def _float_array(name: str, value: ArrayLike, shape_tail: tuple[int, ...], n: int | None) -> NDArray:
+def _float_array(
+    name: str, value: ArrayLike, shape_tail: tuple[int, ...], n: int | None
+) -> NDArray:
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim == 1 and shape_tail and arr.size == 0:
         arr = arr.reshape(0, *shape_tail)
@@ -94,7 +96,11 @@ class Detections:
             if self.classes is None
             else np.asarray(self.classes, dtype=np.int64).reshape(-1)
         )
-        d = np.full(n, np.nan) if self.depth is None else _float_array("Detections.depth", self.depth, (), n)
+        d = (
+            np.full(n, np.nan)
+            if self.depth is None
+            else _float_array("Detections.depth", self.depth, (), n)
+        )
         if len(c) != n:
             raise ValueError(f"Detections.classes must have shape ({n},), got {c.shape}")
         if not np.isfinite(b).all():
@@ -147,7 +153,9 @@ class Detections:
         """Slice by boolean mask, index array, slice or int (an int keeps a 1-row Detections)."""
         if isinstance(index, (int, np.integer)):
             index = [int(index)]
-        return Detections(self.boxes[index], self.scores[index], self.classes[index], self.depth[index])
+        return Detections(
+            self.boxes[index], self.scores[index], self.classes[index], self.depth[index]
+        )
 
     @property
     def tlwh(self) -> NDArray[np.float64]:
@@ -192,16 +200,28 @@ class PhoneFrame:
         imu = _float_array("PhoneFrame.imu", self.imu, (N_IMU,), p)
         ftm = _float_array("PhoneFrame.ftm", self.ftm, (N_FTM,), p)
         rssi = _float_array("PhoneFrame.rssi", self.rssi, (), p)
-        age = np.zeros(p) if self.wifi_age is None else _float_array("PhoneFrame.wifi_age", self.wifi_age, (), p)
+        age = (
+            np.zeros(p)
+            if self.wifi_age is None
+            else _float_array("PhoneFrame.wifi_age", self.wifi_age, (), p)
+        )
         if not np.isfinite(self.t):
             raise ValueError(f"PhoneFrame.t must be finite, got {self.t}")
-        for name, arr in (("ids", ids), ("imu", imu), ("ftm", ftm), ("rssi", rssi), ("wifi_age", age)):
+        for name, arr in (
+            ("ids", ids),
+            ("imu", imu),
+            ("ftm", ftm),
+            ("rssi", rssi),
+            ("wifi_age", age),
+        ):
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "t", float(self.t))
 
     @classmethod
     def empty(cls, t: float = 0.0) -> PhoneFrame:
-        return cls(t, np.zeros(0, dtype=str), np.zeros((0, N_IMU)), np.zeros((0, N_FTM)), np.zeros(0))
+        return cls(
+            t, np.zeros(0, dtype=str), np.zeros((0, N_IMU)), np.zeros((0, N_FTM)), np.zeros(0)
+        )
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -210,7 +230,12 @@ class PhoneFrame:
         if isinstance(index, (int, np.integer)):
             index = [int(index)]
         return PhoneFrame(
-            self.t, self.ids[index], self.imu[index], self.ftm[index], self.rssi[index], self.wifi_age[index]
+            self.t,
+            self.ids[index],
+            self.imu[index],
+            self.ftm[index],
+            self.rssi[index],
+            self.wifi_age[index],
         )
 
     def features(self) -> NDArray[np.float64]:
@@ -265,7 +290,9 @@ class Track:
         if not set(np.unique(self.state).tolist()) <= {s.value for s in State}:
             raise ValueError(f"Track {self.track_id}: unknown state codes {np.unique(self.state)}")
         if not set(np.unique(self.source).tolist()) <= {s.value for s in Source}:
-            raise ValueError(f"Track {self.track_id}: unknown source codes {np.unique(self.source)}")
+            raise ValueError(
+                f"Track {self.track_id}: unknown source codes {np.unique(self.source)}"
+            )
         if self.spread is not None:
             self.spread = _float_array("Track.spread", self.spread, (5,), f)
 
