@@ -28,6 +28,8 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run --out runs/bench
+	$(BIN)/python -m benchmarks.memory --minutes 30 --out runs/bench
+	$(BIN)/python -m benchmarks.sim_stats > runs/bench/sim_stats.json
 
 # The peer trackers (roboflow trackers 2.6.1) live in their own venv: they pull GUI OpenCV.
 bench-peers:

@@ -16,11 +16,12 @@ Conventions
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from trackfuse.datasets import CameraModel
 
 F64 = NDArray[np.float64]
 
@@ -39,40 +40,9 @@ class CameraLike(Protocol):
     cy: float
 
 
-@dataclass(frozen=True, kw_only=True)
-class PinholeCamera:
-    """A minimal camera for when the sequence has no camera.json.
-
-    Attributes:
-        fx, fy: focal lengths, pixels.
-        cx, cy: principal point, pixels.
-        height_m: camera height above the ground plane, metres, or None.
-        pitch_deg: downward pitch of the optical axis, degrees, or None (taken as 0).
-    """
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    height_m: float | None = None
-    pitch_deg: float | None = None
-
-    def __post_init__(self) -> None:
-        for name in ("fx", "fy"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"PinholeCamera.{name} must be positive pixels, got {v}")
-        for name in ("cx", "cy"):
-            if not np.isfinite(getattr(self, name)):
-                raise ValueError(f"PinholeCamera.{name} must be finite, got {getattr(self, name)}")
-
-    @classmethod
-    def default(cls, width: float, height: float) -> PinholeCamera:
-        """fx = fy = image width (about a 53 degree horizontal field of view), principal point
-        at the image centre; height and pitch unknown."""
-        if not (width > 0 and height > 0):
-            raise ValueError(f"image size must be positive, got {(width, height)}")
-        return cls(fx=float(width), fy=float(width), cx=width / 2.0, cy=height / 2.0)
+#: The camera model is trackfuse.datasets.CameraModel (camera.json); this name is kept for
+#: callers of the association API. `PinholeCamera.default(w, h)`: fx = fy = w, centred.
+PinholeCamera = CameraModel
 
 
 _warned_default = False

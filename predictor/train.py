@@ -47,6 +47,9 @@ from trackfuse.predictor.windows import (
     split_by_scene,
 )
 
+#: `trackfuse train --model xtranslator-cost`: the phone matcher's learned cost (issue 4).
+PHONE_COST_MODEL = "xtranslator-cost"
+
 
 @dataclass(frozen=True, kw_only=True)
 class TrainConfig:
@@ -354,7 +357,14 @@ def parse_overrides(items: Sequence[str]) -> dict:
 
 
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", default="ltrajdiff", choices=MODEL_NAMES, help="model to train")
+    p.add_argument(
+        "--model",
+        default="ltrajdiff",
+        choices=(*MODEL_NAMES, PHONE_COST_MODEL),
+        help="model to train: the predictor or one of its baselines, or xtranslator-cost (the "
+        "phone matcher's learned camera-to-phone cost, trackfuse.association.xtranslator; "
+        "xtranslator is the gap-filling baseline)",
+    )
     p.add_argument(
         "--data",
         required=True,
@@ -405,6 +415,18 @@ def run_from_args(args: argparse.Namespace) -> int:
     """The body of `trackfuse train` and of `python -m trackfuse.predictor.train`."""
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.model == PHONE_COST_MODEL:
+        from trackfuse.association.xtranslator import train_xtranslator
+
+        res = train_xtranslator(
+            args.data, args.out, val_data=args.val_data, epochs=args.epochs, seed=args.seed,
+            max_minutes=args.max_minutes or 0.0, progress=not args.quiet,
+        )  # fmt: skip
+        print(
+            f"{PHONE_COST_MODEL}: wrote {args.out} in {res.seconds:.1f} s (mean cost per frame: "
+            f"owner {res.owner_cost:.3f}, other phones {res.other_cost:.3f})"
+        )
+        return 0
     world = int(os.environ.get("WORLD_SIZE", "1"))
     created = False
     if world > 1 and not dist.is_initialized():

@@ -412,7 +412,7 @@ class CameraModel:
             object.__setattr__(self, f, float(v))
         if self.fx <= 0 or self.fy <= 0:
             raise ValueError(
-                f"CameraModel focal lengths must be positive, got {self.fx}, {self.fy}"
+                f"CameraModel focal lengths must be positive, got fx={self.fx}, fy={self.fy}"
             )
 
     @classmethod
