@@ -125,6 +125,10 @@ class MatcherConfig:
             standard deviations) that costs 1, "strongly inconsistent". Raising it lets the
             phone veto fewer detections (fewer false vetoes from FTM outliers, fewer
             identity switches prevented).
+        detection_min_hold_s: `detection_cost` speaks only for a track that has held its
+            phone (in this matcher's assignment, without a change) for at least this many
+            seconds, so that a fresh (often wrong) match cannot pull a track onto another
+            person's detection. 0 trusts every phone the snapshot names at once.
     """
 
     window_frames: int = 10
@@ -152,6 +156,7 @@ class MatcherConfig:
     nlos_bias_m: float = 0.25
     null_learned: float = C.NULL_COSTS["learned"]
     detection_range_sigmas: float = 3.0
+    detection_min_hold_s: float = 2.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.window_frames, int) and 1 <= self.window_frames <= 1000):
@@ -166,6 +171,7 @@ class MatcherConfig:
             "hysteresis",
             "reid_score",
             "distinct_margin",
+            "detection_min_hold_s",
         ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -341,6 +347,8 @@ class PhoneMatcher:
         # Tracks that vanished while holding a phone keep their claim (with decaying evidence)
         # until another track out-evidences them: a hidden person's phone is not up for grabs.
         self._absent_holders: dict[int, str] = {}
+        # track id -> (phone id, time the track was first matched to it without a change)
+        self._held_since: dict[int, tuple[str, float]] = {}
         self._range_term: C.TermCost | None = None  # this frame's range term (for the gate)
         self._last_t: float | None = None
 
@@ -617,9 +625,14 @@ class PhoneMatcher:
         if phones is not None and not isinstance(phones, PhoneFrame):
             raise TypeError("phones must be a PhoneFrame or None")
         pids: list[str | None] = []
+        hold, t_now = self.config.detection_min_hold_s, float(snapshot.t)
         for i in range(k):
             pid = snapshot.phone_ids[i] if len(snapshot.phone_ids) > i else ""
             pid = str(pid) if pid else self._assignment.get(int(snapshot.ids[i]))
+            if pid and hold > 0:  # only an established match speaks
+                since = self._held_since.get(int(snapshot.ids[i]))
+                if since is None or since[0] != pid or t_now - since[1] < hold:
+                    pid = None
             pids.append(pid)
         if not any(pids):
             return None
@@ -686,6 +699,7 @@ class PhoneMatcher:
         ]:
             del self._tracks[tid]
             self._evidence.pop(tid, None)
+            self._held_since.pop(tid, None)
         for pid in [
             p for p, r in self._phones.items() if n_frame - r.last_seen > self._forget_frames
         ]:
@@ -711,6 +725,7 @@ class PhoneMatcher:
             self._tracks[old] = ring_new
         if new in self._evidence:
             self._evidence[old] = self._evidence.pop(new)
+        held_new = self._held_since.pop(new, None)
         self._absent_holders.pop(old, None)
         pid = self._assignment.pop(new, None)
         if pid is None:
@@ -723,6 +738,10 @@ class PhoneMatcher:
                 del self._absent_holders[tid]
             self._assignment[old] = pid
             self._owner_of_phone[pid] = old
+            if held_new is not None and held_new[0] == pid:
+                self._held_since[old] = held_new
+            elif self._held_since.get(old, ("",))[0] != pid:
+                self._held_since[old] = (pid, float(self._last_t or 0.0))
             if self._released_by.get(pid) == old:
                 del self._released_by[pid]
 
@@ -862,6 +881,12 @@ class PhoneMatcher:
         for tid in absent:
             if tid not in kept_absent:  # out-evidenced: the hidden track loses its claim
                 self._released_by[self._absent_holders.pop(tid)] = tid
+        t_now = float(self._last_t) if self._last_t is not None else 0.0
+        for tid, pid in new_assignment.items():
+            if self._held_since.get(tid, ("",))[0] != pid:
+                self._held_since[tid] = (pid, t_now)
+        for tid in [t for t in live if t in self._held_since and t not in new_assignment]:
+            del self._held_since[tid]  # seen and unmatched: the hold ends
         self._assignment = new_assignment
 
 

@@ -53,6 +53,7 @@ def _phones(t, ranges, stds=None, ages=None, ids=None) -> PhoneFrame:
 
 
 def _matcher(**kw) -> PhoneMatcher:
+    kw.setdefault("detection_min_hold_s", 0.0)  # these tests hand the phone over directly
     return PhoneMatcher(MatcherConfig(**kw), camera=CAM, image_size=(1280, 720), frame_rate=FPS)
 
 
@@ -119,7 +120,10 @@ def test_bad_or_missing_readings_give_no_opinion(bad):
 def test_detection_without_depth_or_ground_gives_no_opinion():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the default camera's one-time warning
-        m = PhoneMatcher(MatcherConfig(), camera=None, image_size=(1280, 720), frame_rate=FPS)
+        m = PhoneMatcher(
+            MatcherConfig(detection_min_hold_s=0.0), camera=None, image_size=(1280, 720),
+            frame_rate=FPS,
+        )  # fmt: skip
     det = _layout_at_range(10.0)
     det[4] = np.nan
     cost = m.detection_cost(_snapshot([1], ["p0"]), det[None], _phones(1.0, [10.0]))
@@ -171,3 +175,33 @@ def test_prevents_a_swap_in_a_tracker_like_assignment():
     assert {tuple(x) for x in matches.tolist()} == {(0, 1), (1, 0)}
     m0, _, _ = linear_assignment(iou_cost)
     assert {tuple(x) for x in m0.tolist()} == {(0, 0), (1, 1)}
+
+
+def test_only_an_established_assignment_speaks():
+    """With detection_min_hold_s, a track's phone counts only once the matcher has kept the
+    pair for that long; the snapshot's phone alone (or a fresh match) gives no opinion."""
+    scene = synth_scene(n_people=2, seconds=12, seed=3, outlier_frac=0.0)
+    scene.visible[:] = True
+    m = _matcher(detection_min_hold_s=2.0)
+    dets = scene.layouts[:, 0]
+    # Nothing assigned yet: the snapshot names phones, but they are not established.
+    early = _snapshot([1, 2], ["phone00", "phone01"], t=scene.t[0])
+    assert m.detection_cost(early, dets, scene.phone_frame(0)) is None
+    first = None
+    for k in range(len(scene.t)):
+        m.update(scene.t[k], [1, 2], scene.layouts[:, k], None, scene.phone_frame(k))
+        if first is None and m.assignment.get(1) == "phone00":
+            first = k
+            just = _snapshot([1, 2], ["", ""], t=scene.t[k])
+            fresh = m.detection_cost(just, scene.layouts[:, k], scene.phone_frame(k))
+            assert fresh is None or np.isnan(fresh[0]).all()
+    assert first is not None and scene.t[-1] - scene.t[first] > 2.0
+    assert m.assignment == {1: "phone00", 2: "phone01"}
+    k = len(scene.t) - 1
+    late = _snapshot([1, 2], ["", ""], t=scene.t[k])
+    assert np.isfinite(m.detection_cost(late, scene.layouts[:, k], scene.phone_frame(k))).all()
+    # A phone the matcher gives another track is not established for this one.
+    wrong = _snapshot([1, 2], ["phone01", ""], t=scene.t[k])
+    assert np.isnan(m.detection_cost(wrong, scene.layouts[:, k], scene.phone_frame(k))[0]).all()
+    with pytest.raises(ValueError, match="detection_min_hold_s"):
+        MatcherConfig(detection_min_hold_s=-1.0)

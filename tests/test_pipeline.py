@@ -20,7 +20,7 @@ from trackfuse.pipeline import (
     track_sequence,
 )
 from trackfuse.tracker import Tracker
-from trackfuse.types import Detections, PhoneFrame, Source, State
+from trackfuse.types import Detections, PhoneFrame, Source, State, Track
 
 W, H = 640.0, 480.0
 
@@ -380,8 +380,9 @@ class SamePhone(OnePhone):
 
 def _stitch_run(stitch: bool, hook) -> list:  # noqa: ANN001
     pipe = _pipe(0, LinearInfiller(max_gap_s=5.0), hook, stitch_by_phone=stitch)
-    hidden = set(range(11, 41))  # 3 s: longer than the tracker's 1 s buffer -> a new id after
-    for k in range(1, 61):
+    # 4.5 s: longer than the tracker's buffer, also a phone holder's 4 s -> a new id after
+    hidden = set(range(11, 56))
+    for k in range(1, 71):
         t = (k - 1) / 10
         pipe.step(_dets(k, hidden), _phones(t, ["p1"]), t)
     return pipe.finish()
@@ -394,10 +395,45 @@ def test_finish_stitches_tracks_of_the_same_phone_and_fills_the_gap() -> None:
     assert len(joined) == 1
     tr = joined[0]
     assert tr.track_id == apart[0].track_id and tr.phone_id == "p1"
-    np.testing.assert_array_equal(tr.frames, np.arange(1, 61))
-    gap = (tr.frames >= 11) & (tr.frames <= 40)
+    np.testing.assert_array_equal(tr.frames, np.arange(1, 71))
+    gap = (tr.frames >= 11) & (tr.frames <= 55)
     assert (tr.source[gap] == Source.PREDICTED).all() and (tr.state[gap] == State.OCCLUDED).all()
     # linear between the observations around the gap: x1 = 50 + 8 k (to the filter's lag)
     np.testing.assert_allclose(tr.boxes[gap, 0], 50.0 + 8.0 * tr.frames[gap], atol=6.0)
     # different phones are never joined
     assert len(_stitch_run(True, OnePhone())) == 2
+
+
+def _hand_track(tid: int, frames: np.ndarray, seen: np.ndarray, phone: str) -> Track:
+    """A track walking 8 px a frame; `seen` marks observed frames, the rest predicted."""
+    n = len(frames)
+    lay = np.stack([50.0 + 8.0 * frames, np.full(n, 200.0), np.full(n, 40.0),
+                    np.full(n, 100.0), np.full(n, 6.0)], axis=1)  # fmt: skip
+    state = np.where(seen, State.OBSERVED, State.OCCLUDED).astype(np.int8)
+    source = np.where(seen, Source.DETECTED, Source.PREDICTED).astype(np.int8)
+    return Track(tid, frames, lay, np.full(n, 0.9), state, source, phone_id=phone)
+
+
+def test_stitching_puts_a_track_into_a_hidden_span_of_an_older_one() -> None:
+    """Track 1 (phone p1) is seen at frames 1-10 and 41-60 (re-identified online) and
+    bridged by predictions in between; track 2 carries p1 and is seen at frames 21-30, inside
+    that span. Stitching gives track 2's frames to track 1, refills the frames between with
+    the filler, and leaves a track seen during the other one alone."""
+    pipe = _pipe(0, LinearInfiller(max_gap_s=5.0), SamePhone())
+    pipe._times = [(k - 1) / 10 for k in range(1, 61)]
+    f1 = np.arange(1, 61)
+    head = _hand_track(1, f1, (f1 <= 10) | (f1 >= 41), "p1")
+    head.layouts[10:40, 1] += 50.0  # the old predictions: wrong, to be replaced
+    f2 = np.arange(21, 31)
+    (out,) = pipe._stitch([head, _hand_track(2, f2, np.ones(10, bool), "p1")])
+    assert out.track_id == 1 and out.phone_id == "p1"
+    np.testing.assert_array_equal(out.frames, f1)
+    mid = (out.frames >= 21) & (out.frames <= 30)
+    assert (out.state[mid] == State.OBSERVED).all()
+    between = ((out.frames > 10) & (out.frames < 21)) | ((out.frames > 30) & (out.frames < 41))
+    assert (out.source[between] == Source.PREDICTED).all()
+    np.testing.assert_allclose(out.layouts[between, 1], 200.0)  # refilled, not the old guess
+    # Seen during the other track's observed frames: a different person, kept apart.
+    f3 = np.arange(5, 15)
+    both = pipe._stitch([head, _hand_track(3, f3, np.ones(10, bool), "p1")])
+    assert sorted(t.track_id for t in both) == [1, 3]

@@ -412,7 +412,8 @@ def _phones(t: float, ranges: list[float]) -> PhoneFrame:
 def test_identity_hook_assigns_phones_and_reidentifies_after_removal() -> None:
     rule = RangeRule()
     assert isinstance(rule, IdentityHook)
-    trk = Tracker(TrackerConfig(track_buffer_s=1.0), (W, H), FPS, identity_hook=rule)
+    cfg = TrackerConfig(track_buffer_s=1.0, track_buffer_phone_s=1.0)  # (no longer with a phone)
+    trk = Tracker(cfg, (W, H), FPS, identity_hook=rule)
     outs: list[FrameTracks] = []
     for k in range(60):
         hidden = 10 <= k < 40  # 3 s behind a wall: past the 1 s buffer, removed

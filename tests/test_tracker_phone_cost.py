@@ -87,6 +87,7 @@ def turn_back(k: int) -> tuple[float, float]:
 
 def run_turn_back(hook: object | None, **cfg: object) -> tuple[int, int, list]:
     """Ids on A's and on B's box at the last frame, after the meeting; and every frame."""
+    cfg = {"phone_cost_weight": 1.0, **cfg}  # (the default is 0: off)
     trk = Tracker(TrackerConfig(**cfg), image_size=(W, H), frame_rate=FPS, identity_hook=hook)
     frames = []
     for k in range(30):
@@ -190,9 +191,11 @@ def test_config_bounds_of_the_weights() -> None:
         TrackerConfig(phone_cost_weight=-1.0)
     with pytest.raises(ValueError, match="phone_cost_lost_weight"):
         TrackerConfig(phone_cost_lost_weight=float("nan"))
-    # Tracked tracks use the phone cost by default; lost tracks do not (it added switches).
-    assert TrackerConfig().phone_cost_weight == 1.0
+    # Off by default for tracked and for lost tracks (on the campus test scenes both added
+    # identity switches); on, the tracked-track penalty is relative to the best candidate.
+    assert TrackerConfig().phone_cost_weight == 0.0
     assert TrackerConfig().phone_cost_lost_weight == 0.0
+    assert TrackerConfig().phone_cost_relative is True
 
 
 @pytest.mark.parametrize("drop_when_hidden", [False, True])
@@ -207,6 +210,7 @@ def test_lost_track_is_not_refound_on_a_person_its_phone_contradicts(
     still scores a lost track by the phone it last held."""
 
     def run(hook: RangeHook | None, **cfg: float) -> tuple[list, Tracker]:
+        cfg = {"phone_cost_weight": 1.0, **cfg}
         trk = Tracker(TrackerConfig(**cfg), image_size=(W, H), frame_rate=FPS, identity_hook=hook)
         outs = []
         for k in range(24):
@@ -249,7 +253,10 @@ def test_the_hook_sees_predicted_tracks_and_only_the_usable_detections() -> None
             seen.append((snapshot, det_layouts.copy()))
             return super().detection_cost(snapshot, det_layouts, phones)
 
-    trk = Tracker(TrackerConfig(), image_size=(W, H), frame_rate=FPS, identity_hook=Recorder())
+    trk = Tracker(
+        TrackerConfig(phone_cost_weight=1.0), image_size=(W, H), frame_rate=FPS,
+        identity_hook=Recorder(),
+    )  # fmt: skip
     trk.update(Detections(np.array([box(100.0)]), np.array([0.9]), depth=[5.0]))  # phone-A
     assert not seen  # no track held a phone before this frame's association
     # Frame 2: the person moved 10 px; a 0.05-score box (below low_thresh) and a 2x2 px box
@@ -266,3 +273,46 @@ def test_the_hook_sees_predicted_tracks_and_only_the_usable_detections() -> None
     assert snap.ids.tolist() == [1] and snap.phone_ids.tolist() == ["phone-A"]
     assert snap.frame == 2 and snap.layouts[0, 0] == pytest.approx(100.0)  # prediction (v=0)
     assert out.phone_ids.tolist() == ["phone-A"]
+
+
+def _walk(hook: object | None, n: int = 20, hide: range = range(0), **cfg: object) -> list:
+    """One person (phone-A's range) walking right 6 px a frame, unseen at frames `hide`."""
+    trk = Tracker(TrackerConfig(**cfg), image_size=(W, H), frame_rate=FPS, identity_hook=hook)
+    outs = []
+    for k in range(n):
+        rows = [] if k in hide else [box(100.0 + 6.0 * k)]
+        det = Detections(np.array(rows).reshape(-1, 4), np.full(len(rows), 0.9),
+                         depth=[RANGE_M["phone-A"]] * len(rows))  # fmt: skip
+        outs.append(trk.update(det))
+    return outs
+
+
+def test_relative_penalty_never_vetoes_a_tracks_only_candidate() -> None:
+    """A penalty of 2 on every pair (an FTM reading far off) gates out the lone person's
+    detection when absolute, so the track is lost every frame and reborn; relative to the
+    track's best candidate it costs nothing, and tracking is camera-only."""
+    cam = _walk(None)
+    rel = _walk(ConstantHook(2.0), phone_cost_weight=1.0)
+    assert all(np.array_equal(a.ids, b.ids) for a, b in zip(cam, rel))
+    assert all(len(o) == 1 and (o.states == 0).all() for o in rel[1:])
+    hook = ConstantHook(2.0)
+    absolute = _walk(hook, phone_cost_weight=1.0, phone_cost_relative=False)
+    assert hook.calls > 0
+    assert any(len(o.observed) == 0 or o.observed.ids[0] != 1 for o in absolute[1:])
+
+
+def test_a_track_with_a_phone_waits_longer_for_its_person() -> None:
+    """Hidden 3 s (30 frames at 10 fps), more than track_buffer_s 2 s: camera only, the
+    person comes back under a new id; holding a phone, the track waits track_buffer_phone_s
+    (4 s) and is re-found under its own id. A buffer no longer than 2 s changes nothing."""
+    hide = range(5, 35)
+    cam = _walk(None, n=40, hide=hide)
+    assert cam[-1].observed.ids.tolist() != [1]
+    with_phone = _walk(RangeHook(), n=40, hide=hide)
+    assert with_phone[-1].observed.ids.tolist() == [1]
+    assert with_phone[-1].phone_ids.tolist() == ["phone-A"]
+    short = _walk(RangeHook(), n=40, hide=hide, track_buffer_phone_s=2.0)
+    assert short[-1].observed.ids.tolist() != [1]
+    # With a phone but dropped from the hidden track (the tracker remembers the phone).
+    dropped = _walk(RangeHook(drop_when_hidden=True), n=40, hide=hide)
+    assert dropped[-1].observed.ids.tolist() == [1]

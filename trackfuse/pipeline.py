@@ -31,7 +31,8 @@ track with its interior gaps filled by the tracker's `finalize(infiller)` in one
 and its trailing hidden span replaced by the online phone extension; tracks that carry the
 same phone one after the other are then joined into one id (the re-identification the online
 matcher missed, e.g. after an occlusion longer than the tracker's buffer) and the gap between
-them is filled (`PipelineConfig.stitch_by_phone`). Measured on the simulated campus test scene
+them is filled (`PipelineConfig.stitch_by_phone`). A track that lies inside a hidden span of an
+older track of the same phone (the older one was re-identified after it) goes into that span. Measured on the simulated campus test scene
 (seed 2000000, camera + phones + linear): IDF1 0.555 -> 0.604, IDSW 14 -> 13; on the other
 scenes and the derived MOT17 sequences tried it changed nothing or helped a little.
 
@@ -105,6 +106,9 @@ class PipelineConfig:
             each other in time (the second starts after the first ends, within
             `stitch_max_gap_s`) into one id, and fill the gap between them with the infiller:
             the re-identification the online matcher missed. Off: ids as the tracker gave them.
+            A later track that lies wholly inside a hidden span of the first (the first track
+            was re-identified after it) is put into that span the same way (on the nine
+            simulated campus test scenes, seeds 2000000-8: 132 -> 130 identity switches).
             A wrong phone match joins two people; the phone matcher's gates make that rare.
         stitch_max_gap_s: longest gap (seconds) stitching bridges (the filler fills only what
             its own max_gap_s allows; a longer gap joins the ids and stays empty).
@@ -564,12 +568,24 @@ class Pipeline:
             group.sort(key=lambda t: int(t.frames[0]))
             head = group[0]
             for nxt in group[1:]:
-                end = int(head.frames[head.state == State.OBSERVED][-1])
-                start = int(nxt.frames[0])
-                if start <= end or times[start - 1] - times[end - 1] > self.config.stitch_max_gap_s:
+                seen = head.frames[head.state == State.OBSERVED]
+                n_seen = nxt.frames[nxt.state == State.OBSERVED]
+                start, last = int(nxt.frames[0]), int(n_seen[-1])
+                before, after = seen[seen < start], seen[seen > last]
+                max_gap = self.config.stitch_max_gap_s
+                if (
+                    len(before) == 0
+                    or len(before) + len(after) < len(seen)  # head seen during nxt
+                    or times[start - 1] - times[before[-1] - 1] > max_gap
+                    or (len(after) and times[after[0] - 1] - times[last - 1] > max_gap)
+                ):
                     head = nxt
                     continue
-                head = _concat_tracks(head, nxt, end)
+                # nxt follows head's last sighting, or lies in one of head's hidden spans
+                # (head was re-identified after it): either way it goes into head's gap.
+                end = int(before[-1])
+                resume = int(after[0]) if len(after) else None
+                head = _concat_tracks(head, nxt, end, resume, last)
                 result[head.track_id] = head
                 gone.add(nxt.track_id)
                 joined.add(head.track_id)
@@ -942,18 +958,28 @@ def _spread_of(track: Track) -> F64:
     )
 
 
-def _concat_tracks(a: Track, b: Track, end: int) -> Track:
-    """`a` up to frame `end` followed by `b` (b.frames[0] > end), under a's id."""
+def _concat_tracks(
+    a: Track, b: Track, end: int, resume: int | None = None, b_last: int | None = None
+) -> Track:
+    """`a` up to frame `end` followed by `b` (b.frames[0] > end), under a's id; with
+    `resume`, `b` only up to frame `b_last` (< resume) and then `a` again from `resume`.
+    The frames between are left out, for the gap filler."""
     keep = a.frames <= end
+    take = np.ones(len(b), bool)
+    if resume is not None:
+        keep |= a.frames >= resume
+        take = b.frames <= (b_last if b_last is not None else resume - 1)
+    frames = np.r_[a.frames[keep], b.frames[take]]
+    order = np.argsort(frames, kind="stable")
     return Track(
         a.track_id,
-        np.r_[a.frames[keep], b.frames],
-        np.r_[a.layouts[keep], b.layouts],
-        np.r_[a.scores[keep], b.scores],
-        np.r_[a.state[keep], b.state].astype(np.int8),
-        np.r_[a.source[keep], b.source].astype(np.int8),
-        phone_id=b.phone_id or a.phone_id,
-        spread=np.r_[_spread_of(a)[keep], _spread_of(b)],
+        frames[order],
+        np.r_[a.layouts[keep], b.layouts[take]][order],
+        np.r_[a.scores[keep], b.scores[take]][order],
+        np.r_[a.state[keep], b.state[take]].astype(np.int8)[order],
+        np.r_[a.source[keep], b.source[take]].astype(np.int8)[order],
+        phone_id=(a.phone_id if resume is not None else b.phone_id) or a.phone_id,
+        spread=np.r_[_spread_of(a)[keep], _spread_of(b)[take]][order],
     )
 
 

@@ -276,6 +276,20 @@ def _assign(cost: F64, thresh: float) -> tuple[I64, I64]:
     return m[:, 0], m[:, 1]
 
 
+def _relative_penalty(pen: F64, iou: F64, rows: NDArray[np.bool_]) -> F64:
+    """`pen` (n, D) with each selected row's least finite penalty over the detections its
+    box overlaps (IoU > 0) subtracted: the phone then chooses among a track's candidate
+    detections but does not veto its only one. Rows without such a candidate are unchanged."""
+    cand = np.where(iou > 0.0, pen, np.inf)
+    base = cand.min(axis=1)
+    base[~rows | ~np.isfinite(base)] = 0.0
+    if not base.any():
+        return pen
+    out = pen - base[:, None]
+    np.maximum(out, 0.0, out=out)
+    return out
+
+
 def _field(default: float, lo: float, hi: float, doc: str) -> float:
     return field(default=default, metadata={"min": lo, "max": hi, "doc": doc})
 
@@ -310,6 +324,10 @@ class TrackerConfig:
             once (ByteTrack), since there is no earlier frame to have missed them in.
         track_buffer_s: seconds a lost track is kept for re-matching. Raising it recovers
             longer occlusions and risks matching a different person to a stale track.
+        track_buffer_phone_s: the lost-track lifetime of a track that holds (or last held)
+            a phone, when longer than `track_buffer_s`: the phone vouches for the person
+            still being there, so the track waits longer for them to reappear. Only tracks
+            with a phone (an identity hook) are affected; camera-only tracking is unchanged.
         min_box_area: detections smaller than this (px^2; zero-area boxes always) are dropped.
         out_of_view_fraction: an unmatched track whose predicted box has less than this
             fraction of its area inside the image is out_of_view, otherwise occluded.
@@ -325,11 +343,17 @@ class TrackerConfig:
         reid_memory_s: how long removed tracks stay re-identification candidates.
         phone_cost_weight: weight of the identity hook's `detection_cost` penalties (units
             of 1 - IoU per unit penalty) added to the association cost of tracks that hold a
-            phone, in every stage. At 1 (default) a pair with penalty >= 1 costs more than
+            phone, in every stage. At 1 a pair with penalty >= 1 costs more than
             every gate (all <= 1) and is gated out; smaller penalties tip close calls
             between overlapping people. Raising it trusts the phones more than the boxes
-            (a wrong phone reading can then split a track); 0 turns the term off for tracked
-            and tentative tracks.
+            (a wrong phone reading can then split a track); 0 (default) turns the term off
+            for tracked and tentative tracks. Default 0 because on the simulated campus test
+            scenes (seeds 2000000-2000008, 600 frames, camera + phones + linear) the term
+            added identity switches: 154 in all at weight 1 against 138 at 0 (camera only:
+            170); with `phone_cost_relative` and the matcher's `detection_min_hold_s` 2 s it
+            still gave 151 (weight 1) and 142 (weight 1, matcher detection_range_sigmas 6).
+            Two people walking together are often within one FTM standard deviation (~1 m)
+            in range, so a single reading says little about which box is whose.
         phone_cost_lost_weight: the same weight for lost tracks (their re-finding in stage 1,
             the lost-track stage); default 0 (off). Separate because a lost track's phone is older evidence
             and a reappearing person's box (partly visible) gives a poorer range: on the
@@ -337,6 +361,12 @@ class TrackerConfig:
             the lost-track term at 1 added ID switches (86 against 67 with the cost off over
             five scenes; 71 with this weight at 0), hence the default; with both weights 0 the
             hook's `detection_cost` is not called.
+        phone_cost_relative: for tracked and tentative tracks, subtract from each track's
+            penalties the least one among the detections its predicted box overlaps, so the
+            phone picks between the people a track could follow (two walkers crossing) but
+            never gates out its only candidate on one off FTM reading (a lost track keeps
+            the plain penalty). Only matters with phone_cost_weight > 0 (on the campus
+            test scenes above: 151 switches with it against 152 without, weight 1).
         noise: the Kalman filter's noise levels.
     """
 
@@ -350,6 +380,7 @@ class TrackerConfig:
     min_hits: int = _field(3, 1, 100, "observations to confirm")
     confirm_on_first_frame: bool = True
     track_buffer_s: float = _field(2.0, 0.0, 3600.0, "lost-track lifetime, seconds")
+    track_buffer_phone_s: float = _field(4.0, 0.0, 3600.0, "lost-track lifetime with a phone")
     min_box_area: float = _field(10.0, 0.0, 1e8, "smallest detection, px^2")
     out_of_view_fraction: float = _field(0.5, 0.0, 1.0, "inside fraction below which out of view")
     lost_size_velocity: bool = False
@@ -358,8 +389,9 @@ class TrackerConfig:
     keep_trailing_lost: bool = False
     reid_window_s: float = _field(2.0, 0.0, 3600.0, "re-identification window after birth")
     reid_memory_s: float = _field(600.0, 0.0, 1e9, "how long removed tracks stay candidates")
-    phone_cost_weight: float = _field(1.0, 0.0, 100.0, "weight of phone penalties in the cost")
+    phone_cost_weight: float = _field(0.0, 0.0, 100.0, "weight of phone penalties in the cost")
     phone_cost_lost_weight: float = _field(0.0, 0.0, 100.0, "phone penalty weight, lost tracks")
+    phone_cost_relative: bool = True
     noise: kf.KalmanNoise = field(default_factory=kf.KalmanNoise)
 
     def __post_init__(self) -> None:
@@ -778,6 +810,8 @@ class Tracker:
             used = None  # built from u_list only if births need it
         elif n and n_det:
             iou = _iou(t_xyxy, t_area, det_xyxy, det_area)  # (n, D)
+            if pen is not None and cfg.phone_cost_relative:
+                pen = _relative_penalty(pen, iou, status != _LOST)
             fused = iou * det_score if cfg.fuse_score else iou
             n_high = np.count_nonzero(high)
             all_high = n_high == n_det
@@ -863,6 +897,8 @@ class Tracker:
                 # 7. Lost past the buffer (only unmatched tracks can be: the others were
                 # observed at t).
                 drop = self._obs[:, _OBS_T] < t - cfg.track_buffer_s
+                if self._phone_of and self.identity_hook is not None and drop.any():
+                    drop &= ~self._keeps_phone_longer(t)
             else:
                 state = np.zeros(n, np.int8)
                 new_status = state + 1  # all _TRACKED
@@ -983,6 +1019,20 @@ class Tracker:
             return None
         pen *= weight[:, None]  # > 0 on the rows left, so +inf stays +inf (never NaN)
         return pen
+
+    def _keeps_phone_longer(self, t: float) -> NDArray[np.bool_]:
+        """(n,) tracks past `track_buffer_s` that still hold a phone (their own now, or the
+        last one they had) and are within `track_buffer_phone_s`."""
+        cfg = self.config
+        if cfg.track_buffer_phone_s <= cfg.track_buffer_s:
+            return np.zeros(len(self._ids), bool)
+        holds = self._phone != ""
+        if not holds.all():
+            had = np.fromiter(
+                (int(i) in self._phone_of for i in self._ids.tolist()), bool, len(self._ids)
+            )
+            holds |= had
+        return holds & (self._obs[:, _OBS_T] >= t - cfg.track_buffer_phone_s)
 
     def _update_depth(self, rows: I64, depth: F64, t: float) -> None:
         """Exponential averages of depth and of its rate for the matched `rows` (NaN: none)."""
