@@ -93,6 +93,43 @@ def _as2(name: str, x: ArrayLike, t: int | None = None) -> F64:
     return a
 
 
+def _range_inputs(
+    track_range: ArrayLike,
+    ftm_range: ArrayLike,
+    ftm_std: ArrayLike | None,
+    wifi_age: ArrayLike | None,
+    *,
+    track_rel_std: float,
+    track_abs_std: float,
+    default_ftm_std: float,
+    min_ftm_std: float,
+    stale_speed_mps: float,
+) -> tuple[F64, F64, NDArray[np.bool_], NDArray[np.bool_], F64]:
+    """Checked inputs of the range terms and their combined variance.
+
+    Returns track range (N, T), FTM range (P, T), which track frames (N, T) and FTM readings
+    (P, T) are usable, and sigma^2 (N, P, T) = std_ftm^2 (raised to `min_ftm_std`,
+    `default_ftm_std` where missing) + (track_rel_std r_track)^2 + track_abs_std^2 +
+    (stale_speed_mps * wifi_age)^2, in m^2.
+    """
+    tr = _as2("track_range", track_range)
+    t = tr.shape[1]
+    fr = _as2("ftm_range", ftm_range, t)
+    fs = np.full_like(fr, default_ftm_std) if ftm_std is None else _as2("ftm_std", ftm_std, t)
+    fs = np.where(np.isfinite(fs) & (fs > 0), np.maximum(fs, min_ftm_std), default_ftm_std)
+    age = np.zeros_like(fr) if wifi_age is None else _as2("wifi_age", wifi_age, t)
+    age = np.where(np.isfinite(age) & (age > 0), age, 0.0)
+    ok_f = np.isfinite(fr) & (fr >= 0)
+    ok_t = np.isfinite(tr) & (tr > 0)
+    var = (
+        fs[None] ** 2
+        + (track_rel_std * tr[:, None]) ** 2
+        + track_abs_std**2
+        + (stale_speed_mps * age[None]) ** 2
+    )  # (N, P, T)
+    return tr, fr, ok_t, ok_f, var
+
+
 def range_cost(
     track_range: ArrayLike,
     ftm_range: ArrayLike,
@@ -129,21 +166,11 @@ def range_cost(
     Returns:
         TermCost (N, P).
     """
-    tr = _as2("track_range", track_range)
-    t = tr.shape[1]
-    fr = _as2("ftm_range", ftm_range, t)
-    fs = np.full_like(fr, default_ftm_std) if ftm_std is None else _as2("ftm_std", ftm_std, t)
-    fs = np.where(np.isfinite(fs) & (fs > 0), np.maximum(fs, min_ftm_std), default_ftm_std)
-    age = np.zeros_like(fr) if wifi_age is None else _as2("wifi_age", wifi_age, t)
-    age = np.where(np.isfinite(age) & (age > 0), age, 0.0)
-    ok_f = np.isfinite(fr) & (fr >= 0)
-    ok_t = np.isfinite(tr) & (tr > 0)
-    var = (
-        fs[None] ** 2
-        + (track_rel_std * tr[:, None]) ** 2
-        + track_abs_std**2
-        + (stale_speed_mps * age[None]) ** 2
-    )  # (N, P, T)
+    tr, fr, ok_t, ok_f, var = _range_inputs(
+        track_range, ftm_range, ftm_std, wifi_age, track_rel_std=track_rel_std,
+        track_abs_std=track_abs_std, default_ftm_std=default_ftm_std, min_ftm_std=min_ftm_std,
+        stale_speed_mps=stale_speed_mps,
+    )  # fmt: skip
     with np.errstate(invalid="ignore"):
         d = fr[None] - tr[:, None]  # FTM minus camera, metres
         z = d / np.sqrt(np.where(d > 0, var + nlos_excess_m**2, var))
@@ -186,24 +213,14 @@ def range_bias_cost(
     Returns:
         TermCost (N, P); count = frames with both readings.
     """
-    tr = _as2("track_range", track_range)
-    t = tr.shape[1]
-    fr = _as2("ftm_range", ftm_range, t)
-    fs = np.full_like(fr, default_ftm_std) if ftm_std is None else _as2("ftm_std", ftm_std, t)
-    fs = np.where(np.isfinite(fs) & (fs > 0), np.maximum(fs, min_ftm_std), default_ftm_std)
-    age = np.zeros_like(fr) if wifi_age is None else _as2("wifi_age", wifi_age, t)
-    age = np.where(np.isfinite(age) & (age > 0), age, 0.0)
-    ok_f = np.isfinite(fr) & (fr >= 0)
-    ok_t = np.isfinite(tr) & (tr > 0)
+    tr, fr, ok_t, ok_f, var = _range_inputs(
+        track_range, ftm_range, ftm_std, wifi_age, track_rel_std=track_rel_std,
+        track_abs_std=track_abs_std, default_ftm_std=default_ftm_std, min_ftm_std=min_ftm_std,
+        stale_speed_mps=stale_speed_mps,
+    )  # fmt: skip
     prev = np.concatenate([np.full((fr.shape[0], 1), np.nan), fr[:, :-1]], axis=1)
     fresh = ok_f & ~(np.isfinite(prev) & (fr == prev))  # (P, T) a new reading this frame
     valid = ok_t[:, None] & ok_f[None]  # (N, P, T)
-    var = (
-        fs[None] ** 2
-        + (track_rel_std * tr[:, None]) ** 2
-        + track_abs_std**2
-        + (stale_speed_mps * age[None]) ** 2
-    )
     sig = np.sqrt(var)
     with np.errstate(invalid="ignore"):
         e = np.clip(fr[None] - tr[:, None], -clip_sigmas * sig, clip_sigmas * sig)
