@@ -265,6 +265,15 @@ def _frames_index(frames: I64) -> tuple[I64, I64, I64]:
     return order, uniq, np.concatenate([starts, [len(frames)]]).astype(np.int64)
 
 
+def _rows_in(index: tuple[I64, I64, I64], k: int) -> I64:
+    """Row indices (file order) of frame `k` in an index from `_frames_index`; O(log N)."""
+    order, uniq, starts = index
+    j = int(np.searchsorted(uniq, k))
+    if j >= len(uniq) or uniq[j] != k:
+        return np.zeros(0, np.int64)
+    return order[starts[j] : starts[j + 1]]
+
+
 # --------------------------------------------------------------------------------------------
 # seqinfo.ini, camera.json
 # --------------------------------------------------------------------------------------------
@@ -513,11 +522,7 @@ class GroundTruth:
 
     def rows_of_frame(self, k: int) -> I64:
         """Row indices (file order) of 1-based frame `k`; O(log N) via a sorted index."""
-        order, uniq, starts = self._index  # type: ignore[attr-defined]
-        j = int(np.searchsorted(uniq, k))
-        if j >= len(uniq) or uniq[j] != k:
-            return np.zeros(0, np.int64)
-        return order[starts[j] : starts[j + 1]]
+        return _rows_in(self._index, k)  # type: ignore[attr-defined]
 
     @property
     def evaluated(self) -> NDArray[np.bool_]:
@@ -700,11 +705,9 @@ class DetectionTable:
 
     def frame(self, k: int) -> Detections:
         """Detections of 1-based frame `k` (empty when it has none), classes -1."""
-        order, uniq, starts = self._index  # type: ignore[attr-defined]
-        j = int(np.searchsorted(uniq, k))
-        if j >= len(uniq) or uniq[j] != k:
+        rows = _rows_in(self._index, k)  # type: ignore[attr-defined]
+        if not len(rows):
             return Detections.empty()
-        rows = order[starts[j] : starts[j + 1]]
         return Detections.from_tlwh(self.tlwh[rows], self.scores[rows], depth=self.depth[rows])
 
 
