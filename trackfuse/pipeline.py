@@ -110,6 +110,16 @@ class PipelineConfig:
             was re-identified after it) is put into that span the same way (on the nine
             simulated campus test scenes, seeds 2000000-8: 132 -> 130 identity switches).
             A wrong phone match joins two people; the phone matcher's gates make that rare.
+        offline_phones: offline (`finish`), re-decide each track's phone from its whole
+            observed life (`trackfuse.association.offline`: whole-track evidence, one phone
+            per person at a time, greedy by evidence) before stitching, with the matcher's
+            camera and frame rate (only for a `PhoneMatcher`; other identity hooks keep
+            their labels); the online matcher's
+            labels stay in the per-frame results. Off: the online matcher's last label. On the
+            nine simulated campus test scenes (seeds 2000000-8, camera + phones + linear):
+            130 -> 125 identity switches, IDF1 0.599 -> 0.609, phone IDP 0.683 -> 0.706, MOTA
+            0.695 -> 0.675 (more gaps are joined and filled, and a fill between two correct
+            ends is still a straight line: wrong boxes in long gaps count as false positives).
         stitch_max_gap_s: longest gap (seconds) stitching bridges (the filler fills only what
             its own max_gap_s allows; a longer gap joins the ids and stays empty).
         detector_errors: "skip" (a detector exception on one frame gives an empty frame and a
@@ -124,6 +134,7 @@ class PipelineConfig:
     phone_silence_s: float = _bounded(2.0, 0.0, 3600.0)
     extension_stride: int = _bounded(5, 1, 1000)
     stitch_by_phone: bool = True
+    offline_phones: bool = True
     stitch_max_gap_s: float = _bounded(30.0, 0.0, 3600.0)
     detector_errors: str = "skip"
 
@@ -550,9 +561,27 @@ class Pipeline:
                     spread=np.r_[sp_base, np.array([r.spread for r in rows])][order],
                 )
             )
+        if (
+            self.config.offline_phones
+            and hasattr(self.matcher, "camera")  # a PhoneMatcher (not any identity hook)
+            and self._phone_frames
+        ):
+            out = self._offline_phones(out)
         if self.config.stitch_by_phone:
             out = self._stitch(out)
         return out
+
+    def _offline_phones(self, tracks: list[Track]) -> list[Track]:
+        """Re-decide every track's phone from its whole observed life
+        (`trackfuse.association.offline`)."""
+        from trackfuse.association import offline
+
+        tables = offline.phone_tables(self._phone_frames, self._times)
+        scores = offline.track_phone_scores(
+            tracks, tables, self.matcher.camera, frame_rate=self.matcher.frame_rate
+        )
+        got = offline.assign_phones(tracks, scores, tables.ids)
+        return [dataclasses.replace(t, phone_id=got.get(t.track_id)) for t in tracks]
 
     def _stitch(self, tracks: list[Track]) -> list[Track]:
         """Join time-disjoint tracks of the same phone; fill their gaps in one batched call."""

@@ -367,6 +367,14 @@ class TrackerConfig:
             never gates out its only candidate on one off FTM reading (a lost track keeps
             the plain penalty). Only matters with phone_cost_weight > 0 (on the campus
             test scenes above: 151 switches with it against 152 without, weight 1).
+        low_stage_phone_lost: lost tracks that hold (or last held) a phone also take part in
+            stage 2, the low-score rescue that ByteTrack gives tracked tracks only: a person
+            coming out from behind a wall is partly visible and detected with a low score
+            (on the simulated campus test scenes, the best detection in the ten frames after a
+            long undetected span scored 0.54 at the median), too low for stage 1 and for a
+            new track. Tracks without a phone (camera-only tracking) are unaffected. On the
+            nine campus test scenes (seeds 2000000-8, camera + phones + linear): 125 -> 123
+            identity switches, IDF1 0.609 -> 0.613.
         noise: the Kalman filter's noise levels.
     """
 
@@ -392,6 +400,7 @@ class TrackerConfig:
     phone_cost_weight: float = _field(0.0, 0.0, 100.0, "weight of phone penalties in the cost")
     phone_cost_lost_weight: float = _field(0.0, 0.0, 100.0, "phone penalty weight, lost tracks")
     phone_cost_relative: bool = True
+    low_stage_phone_lost: bool = True
     noise: kf.KalmanNoise = field(default_factory=kf.KalmanNoise)
 
     def __post_init__(self) -> None:
@@ -830,6 +839,15 @@ class Tracker:
             # 3. Stage 2: tracked tracks still unmatched vs low detections, cost 1 - IoU.
             if not all_high and len(r) < n:
                 rows = (status == _TRACKED) & (matched < 0)
+                if cfg.low_stage_phone_lost and self._phone_of:
+                    # lost tracks that hold a phone may re-find a partly visible person
+                    rows |= (
+                        (status == _LOST)
+                        & (matched < 0)
+                        & np.fromiter(
+                            (int(i) in self._phone_of for i in self._ids.tolist()), bool, n
+                        )
+                    )
                 if np.count_nonzero(rows):
                     cost = 1.0 - iou
                     if pen is not None:
