@@ -2,7 +2,10 @@
 
 Simulates one long campus scene (no video), runs the fusion pipeline on it frame by frame
 (`Pipeline.step`, phones on, linear filling) and samples the process's resident memory every
-`--every` frames. Writes DIR/memory.json and DIR/memory.md: RSS (MiB) against the frame
+`--every` frames. `--mode stream` (default) runs the streaming tracker
+(`TrackerConfig(keep_history=False)`: per-frame results only, the way a perception stack
+embeds it); `--mode offline` keeps the whole-run history that `finish()` (whole tracks,
+stitching, offline phone identities) needs, which grows with the sequence by design. Writes DIR/memory.json and DIR/memory.md: RSS (MiB) against the frame
 number, and the growth per 10 minutes of sequence. Flat means the per-frame state is bounded;
 growth that is linear in frames means some history is kept for the whole run.
 """
@@ -36,6 +39,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--minutes", type=float, default=30.0, help="sequence length (default 30)")
     ap.add_argument("--every", type=int, default=600, help="frames between samples")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"), help="output folder")
+    ap.add_argument(
+        "--mode",
+        choices=("stream", "offline"),
+        default="stream",
+        help="stream: bounded per-frame state (default); offline: keep the history for finish()",
+    )
     args = ap.parse_args(argv)
     frames = int(round(args.minutes * 60 * 10))
     with tempfile.TemporaryDirectory() as tmp:
@@ -44,7 +53,10 @@ def main(argv: list[str] | None = None) -> int:
         write_scene(simulate_scene("campus", 0, frames=frames, render=False), seq_dir, video=False)
         sim_s = time.perf_counter() - t0
         seq = Sequence.open(seq_dir)
-        pipe = build_pipeline(seq, infill="linear", phones=True)
+        from trackfuse.tracker import TrackerConfig
+
+        cfg = TrackerConfig(keep_history=args.mode == "offline")
+        pipe = build_pipeline(seq, infill="linear", phones=True, tracker_config=cfg)
         series = seq.phone_series()
         times = seq.frame_times()
         samples: list[tuple[int, float]] = [(0, rss_mib())]
@@ -62,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     slope = float(np.polyfit(f[half:], r[half:], 1)[0]) if len(f) - half >= 2 else float("nan")
     res = {
         "minutes": args.minutes,
+        "mode": args.mode,
         "frames": frames,
         "simulate_s": round(sim_s, 1),
         "pipeline_s": round(run_s, 1),
@@ -70,11 +83,12 @@ def main(argv: list[str] | None = None) -> int:
         "growth_mib_per_10_min_second_half": round(slope * 6000, 2),
     }
     args.out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(args.out / "memory.json", json.dumps(res, indent=1) + "\n")
+    stem = "memory" if args.mode == "stream" else "memory_offline"
+    atomic_write_text(args.out / f"{stem}.json", json.dumps(res, indent=1) + "\n")
     rows = "\n".join(f"| {a} | {b:.1f} |" for a, b in samples)
     atomic_write_text(
-        args.out / "memory.md",
-        f"# Memory over a {args.minutes:g}-minute campus sequence\n\n"
+        args.out / f"{stem}.md",
+        f"# Memory over a {args.minutes:g}-minute campus sequence ({args.mode})\n\n"
         f"pipeline (phones, linear filling) at {res['pipeline_fps']} frames/s; growth over the "
         f"second half: {res['growth_mib_per_10_min_second_half']} MiB per 10 minutes\n\n"
         f"| frame | RSS (MiB) |\n|---|---|\n{rows}\n",

@@ -440,7 +440,9 @@ class Pipeline:
         # Online extension rows of every frame (for `finish`): track id -> {frame: _Row}
         self._extended: dict[int, dict[int, _Row]] = {}
         self._times: list[float] = []  # every frame's time (for the offline stitching)
-        self._phone_frames: list[PhoneFrame | None] = []  # kept only with stitch_by_phone
+        self._phone_frames: list[PhoneFrame | None] = []  # for stitching / offline phones
+        # A streaming tracker (keep_history False) keeps no whole-run state here either.
+        self._keep = bool(tracker.config.keep_history)
 
     # -- the per-frame step ---------------------------------------------------------------
     def step(
@@ -472,9 +474,10 @@ class Pipeline:
         ft = self.tracker.update(dets, phone_readings, t)
         self.frame = k
         tk = float(ft.t)
-        self._times.append(tk)
-        if self.config.stitch_by_phone:
-            self._phone_frames.append(phone_readings)
+        if self._keep:
+            self._times.append(tk)
+            if self.config.stitch_by_phone or self.config.offline_phones:
+                self._phone_frames.append(phone_readings)
         self._note_phones(phone_readings, tk)
         self._phone_ring.append((k, phone_readings))
         rec = _FrameRec(k, tk, {}, phone_readings)
@@ -531,7 +534,12 @@ class Pipeline:
     def finish(self) -> list[Track]:
         """Whole tracks: the tracker's `finalize(infiller)` (interior gaps, one batched call)
         plus the phone extensions past each track's last observation. The pipeline can keep
-        running afterwards."""
+        running afterwards.
+
+        Raises:
+            RuntimeError: the tracker streams (`TrackerConfig.keep_history` False): there are
+                no whole tracks, only the per-frame results of `step`.
+        """
         tracks = self.tracker.finalize(self.infiller)
         by_id = {t.track_id: t for t in tracks}
         out = []
@@ -930,7 +938,7 @@ class Pipeline:
             new[4] = row.layout[4]
         row.layout, row.source, row.spread, row.emit = new, int(Source.PREDICTED), sp, True
         row.state = int(self._state_of(new))
-        if kind == "ext":
+        if kind == "ext" and self._keep:
             self._extended.setdefault(tid, {})[rec.frame] = row
 
     def _state_of(self, layout: F64) -> State:

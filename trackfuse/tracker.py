@@ -41,7 +41,8 @@ the Kalman steps skip re-checking what update() checked; frames with at most
 Median update() on a loaded 2-core CPU: ~0.05 ms at 1.4 boxes per frame, ~0.08 ms on
 MOT15 KITTI-13 / ETH-Sunnyday public detections (~3 boxes, with low scores and tentative
 tracks), ~0.16 ms at 50 boxes.
-Memory: the history (a few small arrays per frame) grows with the sequence, for `finalize`.
+Memory: the history (a few small arrays per frame) grows with the sequence, for `finalize`;
+`TrackerConfig(keep_history=False)` streams (bounded memory, no `finalize`).
 """
 
 from __future__ import annotations
@@ -375,6 +376,9 @@ class TrackerConfig:
             new track. Tracks without a phone (camera-only tracking) are unaffected. On the
             nine campus test scenes (seeds 2000000-8, camera + phones + linear): 125 -> 123
             identity switches, IDF1 0.609 -> 0.613.
+        keep_history: keep every frame's record for `finalize` (whole tracks, gap filling
+            afterwards). False streams: memory stays bounded over any length of run, the
+            per-frame results are all there is, and `finalize` raises.
         noise: the Kalman filter's noise levels.
     """
 
@@ -401,6 +405,7 @@ class TrackerConfig:
     phone_cost_lost_weight: float = _field(0.0, 0.0, 100.0, "phone penalty weight, lost tracks")
     phone_cost_relative: bool = True
     low_stage_phone_lost: bool = True
+    keep_history: bool = True
     noise: kf.KalmanNoise = field(default_factory=kf.KalmanNoise)
 
     def __post_init__(self) -> None:
@@ -956,14 +961,16 @@ class Tracker:
         # Per-frame visibility and sources (every track observed when every track matched:
         # the others were born now).
         out = self._frame_output(all_observed=n_hit == n)
-        self._phone_frames.append(phones)
-        self._frame_times.append(t)
+        if cfg.keep_history:
+            self._phone_frames.append(phones)
+            self._frame_times.append(t)
 
         # 8. The identity hook (may relabel young tracks and drop their old selves).
         if self.identity_hook is not None:
             self._call_hook(phones, out)
             out = self._frame_output()
-        self._hist.append(out[0])
+        if cfg.keep_history:
+            self._hist.append(out[0])
         return out[1]
 
     # -- helpers of update ------------------------------------------------------------------
@@ -1266,6 +1273,11 @@ class Tracker:
         Returns:
             Tracks sorted by id; the tracker can keep running afterwards.
         """
+        if not self.config.keep_history:
+            raise RuntimeError(
+                "finalize needs the tracker's history; this tracker streams "
+                "(TrackerConfig.keep_history=False): use the per-frame results"
+            )
         if not self._hist:
             return []
         sizes = [len(h[0]) for h in self._hist]
