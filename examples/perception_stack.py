@@ -34,7 +34,7 @@ from trackfuse import datasets as ds
 from trackfuse.association.matcher import PhoneMatcher
 from trackfuse.infillers import LinearInfiller
 from trackfuse.pipeline import Pipeline, PipelineConfig
-from trackfuse.tracker import Tracker
+from trackfuse.tracker import Tracker, TrackerConfig
 from trackfuse.types import Detections, PhoneFrame, Source, State
 
 
@@ -113,7 +113,9 @@ def run(seq_dir: str | Path, *, lag: int = 5, seed: int = 0) -> dict:
     matcher = PhoneMatcher(camera=seq.camera, image_size=size, frame_rate=rate) if phones else None
     pipe = Pipeline(
         None,
-        Tracker(image_size=size, frame_rate=rate),
+        # keep_history=False: a stack that runs for hours keeps bounded state; the per-frame
+        # results are all it uses (Pipeline.finish, whole tracks, needs the history)
+        Tracker(TrackerConfig(keep_history=False), image_size=size, frame_rate=rate),
         matcher,
         LinearInfiller(max_gap_s=10.0, extrapolate=True, max_extrapolate_s=3.0),
         config=PipelineConfig(lag_frames=lag),
