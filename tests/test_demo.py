@@ -48,10 +48,12 @@ def test_demo_compares_and_says_plainly_when_the_checkpoint_is_missing(
     printed = capsys.readouterr().out
     assert "camera + phones + LTrajDiff: not run" in printed and "no-such.pt" in printed
     rows = json.loads((out / "results.json").read_text())
-    assert [r["name"] for r in rows][:2] == ["camera-only + linear", "camera + phones"]
-    for r in rows[:2]:
+    assert [r["name"] for r in rows][:3] == [
+        "camera-only + linear", "camera + phones", "camera + phones + PDR",
+    ]  # fmt: skip
+    for r in rows[:3]:
         assert 0.0 <= r["HOTA"] <= 1.0 and 0.0 <= r["IDF1"] <= 1.0 and r["IDSW"] >= 0
-    assert "not found" in rows[2]["skipped"]
+    assert "not found" in rows[3]["skipped"]
     md = (out / "results.md").read_text()
     assert "not run" in md and "IDF1" in md and "targets" in md
     assert (out / "comparison.png").stat().st_size > 1000

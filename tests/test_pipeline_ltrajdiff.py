@@ -83,7 +83,7 @@ def test_ltrajdiff_extensions_carry_a_spread_from_several_samples(checkpoint: Pa
     assert n == 0
 
 
-def test_demo_runs_all_three_rows_with_a_checkpoint(checkpoint: Path, tmp_path: Path) -> None:
+def test_demo_runs_all_rows_with_a_checkpoint(checkpoint: Path, tmp_path: Path) -> None:
     from trackfuse.cli import main
 
     out = tmp_path / "demo"
@@ -94,7 +94,8 @@ def test_demo_runs_all_three_rows_with_a_checkpoint(checkpoint: Path, tmp_path: 
 
     rows = json.loads((out / "results.json").read_text())
     assert [r["name"] for r in rows] == [
-        "camera-only + linear", "camera + phones", "camera + phones + LTrajDiff",
+        "camera-only + linear", "camera + phones", "camera + phones + PDR",
+        "camera + phones + LTrajDiff",
     ]  # fmt: skip
     assert not any(r.get("skipped") for r in rows)
     assert (out / "comparison.png").stat().st_size > 1000

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from trackfuse import kalman as kf
+from trackfuse.datasets import CameraModel
 from trackfuse.infill import InfillBatch, Infiller, InfillResult
 
 __all__ = ["KalmanInfiller", "LinearInfiller", "make_infiller"]
@@ -222,8 +223,16 @@ def _check_bounds(obj: object) -> None:
             )
 
 
-def make_infiller(spec: str, *, max_gap_s: float = 1.0) -> Infiller | None:
-    """ "none" -> None, "linear" -> LinearInfiller, "kalman" -> KalmanInfiller."""
+def make_infiller(
+    spec: str, *, max_gap_s: float = 1.0, camera: CameraModel | None = None
+) -> Infiller | None:
+    """ "none" -> None, "linear" -> LinearInfiller, "kalman" -> KalmanInfiller, "pdr" ->
+    trackfuse.bridge.PhoneBridgeInfiller (phone dead reckoning on the ground plane).
+
+    `camera` (the sequence's camera.json, with height_m and pitch_deg) is used by "pdr" only;
+    without it (or without a camera height) "pdr" fills every span linearly, like "linear"
+    with extrapolation of up to `PhoneBridgeInfiller.max_extrapolate_s`.
+    """
     name = spec.strip().lower()
     if name == "none":
         return None
@@ -231,4 +240,8 @@ def make_infiller(spec: str, *, max_gap_s: float = 1.0) -> Infiller | None:
         return LinearInfiller(max_gap_s=max_gap_s)
     if name == "kalman":
         return KalmanInfiller(max_gap_s=max_gap_s)
-    raise ValueError(f"unknown infiller {spec!r}; expected none, linear or kalman")
+    if name == "pdr":
+        from trackfuse.bridge import PhoneBridgeInfiller
+
+        return PhoneBridgeInfiller(camera=camera, max_gap_s=max_gap_s)
+    raise ValueError(f"unknown infiller {spec!r}; expected none, linear, kalman or pdr")

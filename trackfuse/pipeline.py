@@ -344,8 +344,13 @@ def load_infiller(
     seed: int = 0,
     checkpoint: str | Path | None = None,
     threads: int = 1,
+    camera: Any = None,  # noqa: ANN401
 ) -> Infiller | None:
-    """An infiller from its spec: none | linear | kalman | ltrajdiff | a checkpoint path.
+    """An infiller from its spec: none | linear | kalman | pdr | ltrajdiff | a checkpoint path.
+
+    pdr (`trackfuse.bridge.PhoneBridgeInfiller`: phone dead reckoning on the ground plane)
+    needs `camera` (a `CameraModel` with height_m, e.g. the sequence's camera.json); without
+    one it fills linearly.
 
     Learned fillers (ltrajdiff = the shipped weights in predictor/weights/, or a checkpoint
     file) are wrapped in `SpanWindowInfiller` with a linear fallback (gaps longer than the
@@ -361,8 +366,8 @@ def load_infiller(
     from trackfuse.infillers import LinearInfiller, make_infiller
 
     name = "none" if spec is None else str(spec).strip()
-    if name.lower() in ("none", "linear", "kalman"):
-        return make_infiller(name, max_gap_s=max_gap_s)
+    if name.lower() in ("none", "linear", "kalman", "pdr"):
+        return make_infiller(name, max_gap_s=max_gap_s, camera=camera)
     if name.lower() == "ltrajdiff":
         from trackfuse.predictor.checkpoint import DEFAULT_WEIGHTS
 
@@ -371,8 +376,8 @@ def load_infiller(
         path = Path(name)
         if not path.suffix and not path.exists():
             raise ValueError(
-                f"unknown infiller {spec!r}; expected none, linear, kalman, ltrajdiff or a "
-                "checkpoint file"
+                f"unknown infiller {spec!r}; expected none, linear, kalman, pdr, ltrajdiff or "
+                "a checkpoint file"
             )
     if not path.is_file():
         raise FileNotFoundError(f"{path}: predictor checkpoint not found")
@@ -1068,7 +1073,10 @@ def build_pipeline(
         matcher = PhoneMatcher(
             camera=seq.camera, image_size=info.image_size, frame_rate=info.frame_rate
         )
-    inf = load_infiller(infill, max_gap_s=gap, samples=samples, seed=seed, checkpoint=checkpoint)
+    inf = load_infiller(
+        infill, max_gap_s=gap, samples=samples, seed=seed, checkpoint=checkpoint,
+        camera=seq.camera,
+    )  # fmt: skip
     return Pipeline(det, tracker, matcher, inf, config=PipelineConfig(lag_frames=lag_frames))
 
 

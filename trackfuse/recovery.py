@@ -14,6 +14,7 @@
 and writes DIR/recovery.md, DIR/recovery.json and DIR/recovery.png.
 
 Rows (`CONFIGS`): camera-only; + linear interpolation; + Kalman smoothing; + phones (linear);
++ phones + PDR (phone dead reckoning, trackfuse.bridge);
 + phones + LTrajDiff (when the shipped checkpoint exists; other learned fillers with
 `--checkpoint NAME=PATH`). Columns: HOTA, IDF1, IDSW, occluded_recall, occluded_iou (short and
 long gaps), IoU-D on hidden spans, and frames per second of the whole pipeline (tracker,
@@ -79,6 +80,7 @@ CONFIGS: tuple[RunConfig, ...] = (
     RunConfig("camera + linear", False, "linear"),
     RunConfig("camera + kalman", False, "kalman"),
     RunConfig("camera + phones", True, "linear"),
+    RunConfig("camera + phones + PDR", True, "pdr"),
     RunConfig("camera + phones + LTrajDiff", True, "ltrajdiff"),
 )
 

@@ -1,12 +1,14 @@
 """`trackfuse demo`: the product in one command (`make demo` runs `trackfuse demo --out runs/demo`).
 
 Simulates the default campus scene into OUT/scene, writes OUT/preview.mp4 with the ground
-truth drawn, then tracks it three ways with the fusion pipeline (trackfuse.pipeline):
+truth drawn, then tracks it four ways with the fusion pipeline (trackfuse.pipeline):
 
 1. camera-only + linear interpolation (ByteTrack's post-process), gaps up to the track buffer;
 2. camera + phones: the phone matcher (identities, re-identification after occlusions) and
    linear filling of the re-linked gaps;
-3. camera + phones + LTrajDiff: gaps and hidden-track extensions filled by the diffusion model
+3. camera + phones + PDR: the same, gaps and hidden-track extensions filled by dead-reckoning
+   the matched phone's turns and gait on the ground plane (trackfuse.bridge);
+4. camera + phones + LTrajDiff: gaps and hidden-track extensions filled by the diffusion model
    from the seen boxes and the phone signal, with a spread from 4 samples.
 
 It prints and writes the table (OUT/results.md, results.json: HOTA, IDF1, ID switches,
@@ -31,11 +33,12 @@ from trackfuse.commands import non_negative_int, positive_int
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "demo",
-        help="simulate the campus scene and compare camera-only, +phones, +phones+LTrajDiff",
+        help="simulate the campus scene and compare camera-only, +phones, +phones+PDR, +phones+LTrajDiff",
         description=(
             "Simulate the default campus scene into OUT/scene, write OUT/preview.mp4 with the "
-            "ground truth drawn, then track it three ways (camera-only with linear "
-            "interpolation; camera + phones; camera + phones + LTrajDiff) and write a table, "
+            "ground truth drawn, then track it four ways (camera-only with linear "
+            "interpolation; camera + phones; camera + phones + PDR; camera + phones + "
+            "LTrajDiff) and write a table, "
             "a comparison plot and an annotated video."
         ),
     )
@@ -92,6 +95,7 @@ def _demo(args: argparse.Namespace) -> int:
 DEMO_RUNS = (
     ("camera-only + linear", False, "linear"),
     ("camera + phones", True, "linear"),
+    ("camera + phones + PDR", True, "pdr"),
     ("camera + phones + LTrajDiff", True, "ltrajdiff"),
 )
 DEMO_COLUMNS = ("HOTA", "IDF1", "IDSW", "occluded_recall", "iou_d_hidden", "fps")
@@ -153,7 +157,7 @@ def compare(
     atomic_write_text(
         out / "results.json", json.dumps([clean_row(r) for r in rows], indent=2) + "\n"
     )
-    write_plot(out / "comparison.png", rows, "camera-only vs + phones vs + phones + LTrajDiff")
+    write_plot(out / "comparison.png", rows, "camera-only vs + phones (linear, PDR, LTrajDiff)")
     print(f"wrote {out / 'results.md'}, {out / 'results.json'}, {out / 'comparison.png'}")
     if video and last_ok is not None:
         from trackfuse.draw import render_video

@@ -12,9 +12,11 @@ Detection scores are taken on a 0-1 scale. --score-norm auto keeps scores that a
 the sequence's detection file (the empirical CDF, so 0.6 means "better than 60 % of this
 file's boxes"); rank and none force one or the other. Image detectors give 0-1 scores.
 
-Gap filling (--infill): none (hidden frames between observations keep their Kalman boxes),
-linear (ByteTrack's interpolation) or kalman (RTS smoothing), for gaps of at most
---max-gap-s seconds. Filled frames are marked source=predicted in tracks.csv.
+Gap filling (--infill): auto (the default: pdr when phones are used, linear otherwise),
+none (hidden frames between observations keep their Kalman boxes),
+linear (ByteTrack's interpolation), kalman (RTS smoothing) or pdr (the phone's turns and gait
+dead-reckoned on the ground plane through camera.json, trackfuse.bridge; linear where no phone
+is matched), for gaps of at most --max-gap-s seconds. Filled frames are marked source=predicted in tracks.csv.
 
 Each sequence prints one line: frames, tracks, and the tracker's median time per frame
 (tracker.update only, not detection or I/O). --workers N tracks N sequences in parallel
@@ -63,10 +65,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--infill",
-        default="linear",
-        metavar="none|linear|kalman|ltrajdiff|CKPT",
-        help="gap filler for hidden spans: none, linear (default), kalman, ltrajdiff (the "
-        "shipped LTrajDiff checkpoint) or the path of a trained checkpoint (trackfuse train)",
+        default="auto",
+        metavar="auto|none|linear|kalman|pdr|ltrajdiff|CKPT",
+        help="gap filler for hidden spans: auto (default: pdr when phones are used, else "
+        "linear), none, linear, kalman, pdr (phone dead "
+        "reckoning: the matched phone's turns and gait on the ground plane, linear without a "
+        "phone or camera height), ltrajdiff (the shipped LTrajDiff checkpoint) or the path of "
+        "a trained checkpoint (trackfuse train)",
     )
     p.add_argument(
         "--phones",
@@ -119,7 +124,7 @@ def track_sequence(
     *,
     detector: str = "file",
     depth: str = "none",
-    infill: str = "linear",
+    infill: str = "auto",
     max_gap_s: float | None = None,
     score_norm: str = "auto",
     track_buffer_s: float | None = None,
@@ -144,7 +149,9 @@ def track_sequence(
     seq = Sequence.open(seq_path)
     info = seq.info
     has_phones = seq.imu is not None or seq.wifi is not None
-    if (phones and has_phones) or infill not in ("none", "linear", "kalman"):
+    if infill == "auto":
+        infill = "pdr" if phones and has_phones else "linear"
+    if (phones and has_phones) or infill not in ("none", "linear", "kalman", "pdr"):
         seq.close()
         return _pipeline_run(
             seq_path, out_dir, detector=detector, depth=depth, infill=infill,
@@ -172,7 +179,7 @@ def track_sequence(
         tracker.update(d, None, float(times[k - 1]))
         ms[k - 1] = (time.perf_counter() - t0) * 1e3
     gap = cfg.track_buffer_s if max_gap_s is None else max_gap_s
-    tracks = tracker.finalize(make_infiller(infill, max_gap_s=gap))
+    tracks = tracker.finalize(make_infiller(infill, max_gap_s=gap, camera=seq.camera))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_tracks(out, tracks, info.image_size)
@@ -203,7 +210,7 @@ def _pipeline_run(
         cfg = dataclasses.replace(TrackerConfig(), track_buffer_s=track_buffer_s)
     infill = str(kw.pop("infill"))
     checkpoint = None
-    if infill not in ("none", "linear", "kalman", "ltrajdiff"):
+    if infill not in ("none", "linear", "kalman", "pdr", "ltrajdiff"):
         checkpoint, infill = infill, "ltrajdiff"
         if not Path(checkpoint).is_file():
             raise FileNotFoundError(f"--infill {checkpoint}: no such checkpoint file")
