@@ -324,3 +324,20 @@ def test_bad_config_is_rejected() -> None:
         PhoneBridgeInfiller(max_gap_s=-1.0)
     with pytest.raises(TypeError):
         PhoneBridgeInfiller(camera="camera.json")  # type: ignore[arg-type]
+
+
+def test_kalman_fallback_fills_interior_gaps_like_the_kalman_filler() -> None:
+    from trackfuse.infillers import KalmanInfiller
+
+    times, pos, rate, mask = _l_turn()
+    truth = _boxes(pos)
+    b = _batch(truth, mask, times, None)  # no phone: every hidden span is the fallback's
+    out = PhoneBridgeInfiller(camera=CAM, max_gap_s=10.0, fallback="kalman").fill(b).layouts
+    ks = KalmanInfiller(max_gap_s=10.0).fill(b).layouts
+    inner = np.isfinite(ks[..., :4]).all(axis=2) & ~b.mask
+    assert inner.any()
+    np.testing.assert_allclose(out[inner], ks[inner])
+    lin = PhoneBridgeInfiller(camera=CAM, max_gap_s=10.0).fill(b).layouts
+    assert not np.allclose(out[inner], lin[inner])
+    with pytest.raises(ValueError, match="fallback"):
+        PhoneBridgeInfiller(fallback="spline")
