@@ -129,6 +129,10 @@ class MatcherConfig:
             phone (in this matcher's assignment, without a change) for at least this many
             seconds, so that a fresh (often wrong) match cannot pull a track onto another
             person's detection. 0 trusts every phone the snapshot names at once.
+        birth_range_sigmas: for `birth_support`, how close (in combined standard deviations)
+            a free phone's FTM range must be to a low-scored detection's range to vouch for a
+            new track there. Raising it vouches for more detections (more partly visible
+            people tracked again sooner, more clutter tracked at a phone's range).
     """
 
     window_frames: int = 10
@@ -157,6 +161,7 @@ class MatcherConfig:
     null_learned: float = C.NULL_COSTS["learned"]
     detection_range_sigmas: float = 3.0
     detection_min_hold_s: float = 2.0
+    birth_range_sigmas: float = 1.5
 
     def __post_init__(self) -> None:
         if not (isinstance(self.window_frames, int) and 1 <= self.window_frames <= 1000):
@@ -185,6 +190,7 @@ class MatcherConfig:
             "bias_window_s",
             "null_learned",
             "detection_range_sigmas",
+            "birth_range_sigmas",
         ):
             v = getattr(self, name)
             if not v > 0:
@@ -351,6 +357,7 @@ class PhoneMatcher:
         self._held_since: dict[int, tuple[str, float]] = {}
         self._range_term: C.TermCost | None = None  # this frame's range term (for the gate)
         self._last_t: float | None = None
+        self._observed: set[int] = set()  # tracks observed in the last update
 
     # -- public ---------------------------------------------------------------------------
     @property
@@ -482,6 +489,7 @@ class PhoneMatcher:
                     ev[pid] = ev.get(pid, 0.0) + float(score[i, j])
         # 4. assignment
         self._assign(ids, phone_ids, combined)
+        self._observed = set(ids[seen].tolist())
         return self.assignment
 
     def reidentify_ids(
@@ -662,6 +670,51 @@ class PhoneMatcher:
                 z = np.abs(d) / np.sqrt(np.where(d > 0, var + self.config.nlos_excess_m**2, var))
                 out[i] = np.log1p(np.maximum(z - 1.0, 0.0) ** 2) / norm
         return out
+
+    def birth_support(
+        self, det_layouts: NDArray[np.float64], phones: PhoneFrame | None
+    ) -> NDArray[np.bool_] | None:
+        """Which candidate detections a free phone vouches for, for the tracker's births.
+
+        A phone is free when no track observed in the last frame holds it: its person is
+        hidden, out of view, or not tracked yet. (Only phones matched before was tried: worse
+        on the simulated campus, street and crowd scenes, HOTA 0.585 vs 0.593 on campus.) Detection j is vouched for when some free
+        phone's FTM range reading of this frame (or its latest within 2 s, aged) agrees with
+        the detection's range within `config.birth_range_sigmas` combined standard
+        deviations (the sigma of `detection_cost`, one-sided NLOS tolerance included).
+
+        Args:
+            det_layouts: (N, 5) [cx, cy, w, h, depth] px / m of the candidate detections.
+            phones: this frame's readings, or None.
+        Returns:
+            (N,) bool, or None when no phone is free.
+        """
+        det = np.asarray(det_layouts, dtype=np.float64).reshape(-1, 5)
+        if phones is None or len(det) == 0:
+            return None
+        held = {pid for tid, pid in self._assignment.items() if tid in self._observed}
+        col = {p: j for j, p in enumerate(phones.ids.tolist())}
+        t = float(phones.t)
+        r_cam = geo.track_range(det, self.camera, self.config.receiver_height_m)  # (N,)
+        ok = np.isfinite(r_cam) & (r_cam > 0)
+        out = np.zeros(len(det), bool)
+        k = self.config.birth_range_sigmas
+        any_free = False
+        for pid in col:
+            if pid in held:
+                continue
+            reading = self._ftm_reading(pid, phones, col, t)
+            if reading is None:
+                continue
+            any_free = True
+            r_ftm, std, age = reading
+            var = max(std, 0.3) ** 2 + (0.05 * np.where(ok, r_cam, 0.0)) ** 2 + 0.3**2
+            var = var + (1.4 * age) ** 2
+            d = r_ftm - np.where(ok, r_cam, np.nan)
+            with np.errstate(invalid="ignore"):
+                z = np.abs(d) / np.sqrt(np.where(d > 0, var + self.config.nlos_excess_m**2, var))
+            out |= ok & (z <= k)
+        return out if any_free else None
 
     def _ftm_reading(
         self, pid: str, phones: PhoneFrame | None, col: dict[str, int], t: float

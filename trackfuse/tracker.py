@@ -376,6 +376,18 @@ class TrackerConfig:
             new track. Tracks without a phone (camera-only tracking) are unaffected. On the
             nine campus test scenes (seeds 2000000-8, camera + phones + linear): 125 -> 123
             identity switches, IDF1 0.609 -> 0.613.
+        new_track_thresh_phone: a leftover detection scoring at least this (and under
+            new_track_thresh) starts a track when the identity hook's `birth_support` vouches
+            for it: a phone that no observed track holds reads a range the detection agrees
+            with, i.e. someone with a phone is there. People coming out from behind a wall are
+            partly visible and scored low (median 0.54 on the simulated campus scenes), and
+            would otherwise wait for a high score to be tracked again. Lowering it starts
+            tracks on more partly visible people and on more clutter at a phone's range. No
+            hook (camera only): no effect. On the nine campus test scenes (seeds 2000000-8,
+            camera + phones + pdr) 0.6 against off (0.8): HOTA 0.558 -> 0.593, IDF1 0.638 ->
+            0.673, IDSW 119 -> 113, long-gap occluded recall 0.273 -> 0.329 (0.5: 0.591 /
+            0.671 / 116); on MOT17-derived sequences with many phones it adds switches
+            (615 -> 643) for HOTA 0.472 -> 0.474.
         keep_history: keep every frame's record for `finalize` (whole tracks, gap filling
             afterwards). False streams: memory stays bounded over any length of run, the
             per-frame results are all there is, and `finalize` raises.
@@ -406,6 +418,7 @@ class TrackerConfig:
     phone_cost_relative: bool = True
     low_stage_phone_lost: bool = True
     keep_history: bool = True
+    new_track_thresh_phone: float = _field(0.6, 0.0, 1.0, "birth score a phone vouches for")
     noise: kf.KalmanNoise = field(default_factory=kf.KalmanNoise)
 
     def __post_init__(self) -> None:
@@ -661,6 +674,7 @@ class Tracker:
         cfg = self.config
         self._min_area = max(cfg.min_box_area, np.finfo(np.float64).tiny)  # always > 0
         self._birth_thresh = max(cfg.new_track_thresh, cfg.high_thresh)
+        self._phone_birth_thresh = max(cfg.new_track_thresh_phone, cfg.high_thresh)
         self.frame = 0  # frames seen so far (the last frame's number)
         self.t: float | None = None
         self._next_id = 1
@@ -954,7 +968,10 @@ class Tracker:
         if n_hit < n_det:
             if used is None:
                 used = np.array(u_list, bool)
-            born = np.flatnonzero(~used & (det_score >= self._birth_thresh))
+            free = ~used
+            born = np.flatnonzero(free & (det_score >= self._birth_thresh))
+            if self.identity_hook is not None and self._birth_thresh > self._phone_birth_thresh:
+                born = self._phone_births(born, free, tab, det_depth, phones)
             if len(born):
                 self._birth(tab[born], det_depth[born], t, frame, born)
 
@@ -1006,6 +1023,35 @@ class Tracker:
         }
         for name in _ARRAYS:
             setattr(self, name, np.concatenate([getattr(self, name), new[name]]))
+
+    def _phone_births(
+        self, born: I64, free: NDArray[np.bool_], tab: F64, det_depth: F64,
+        phones: PhoneFrame | None,
+    ) -> I64:  # fmt: skip
+        """`born` plus the leftover detections scoring in [new_track_thresh_phone,
+        new_track_thresh) that the identity hook's `birth_support` vouches for (a phone nobody
+        tracked holds reads their range), sorted."""
+        fn = getattr(self.identity_hook, "birth_support", None)
+        if fn is None or phones is None:
+            return born
+        score = tab[:, _OBS_SCORE]
+        cand = np.flatnonzero(
+            free & (score >= self._phone_birth_thresh) & (score < self._birth_thresh)
+        )
+        if not len(cand):
+            return born
+        lay = np.empty((len(cand), 5))
+        lay[:, :4] = tab[cand, _OBS_BOX:]
+        lay[:, 4] = det_depth[cand]
+        ok = fn(lay, phones)
+        if ok is None:
+            return born
+        ok = np.asarray(ok, dtype=bool).reshape(-1)
+        if ok.shape != (len(cand),):
+            raise ValueError(
+                f"identity hook birth_support returned shape {ok.shape}, expected ({len(cand)},)"
+            )
+        return np.sort(np.r_[born, cand[ok]]) if ok.any() else born
 
     def _phone_penalty(
         self, det_cxcywh: F64, det_depth: F64, phones: PhoneFrame | None
