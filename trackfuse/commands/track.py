@@ -84,8 +84,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--max-gap-s",
         type=float,
         default=None,
-        help="longest gap (seconds between observations) the filler fills (default: the "
-        "tracker's track buffer)",
+        help="longest gap (seconds between observations) the filler fills (default: 15 with "
+        "phones, since they re-identify people after long occlusions; else the tracker's "
+        "track buffer)",
     )
     p.add_argument(
         "--score-norm",
