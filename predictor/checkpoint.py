@@ -7,8 +7,11 @@ Layout of the file (torch.save of a dict of plain types and tensors, loaded weig
     state_dict (the best weights), train_state (None, or everything `--resume` needs:
     last weights, optimiser, learning-rate schedule, random generators, epoch, history).
 
-Written atomically (temporary file + rename). Loading a file of another format or version, or
-one whose weights do not fit the config, raises ValueError naming the file and the mismatch.
+Config fields added after the format was fixed are read with their legacy values when a file
+lacks them (`config_dict`): an LTrajDiff / MID checkpoint without `residual` loads as
+residual=False, the model it was trained as. Written atomically (temporary file + rename).
+Loading a file of another format or version, or one whose weights do not fit the config,
+raises ValueError naming the file and the mismatch.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import torch.nn as nn
 
 from trackfuse.io_atomic import atomic_path
 from trackfuse.predictor.baselines import REGRESSION_MODELS, BaselineConfig, build_baseline
-from trackfuse.predictor.model import LTrajDiff, LTrajDiffConfig, mid_config
+from trackfuse.predictor.model import LEGACY_CONFIG, LTrajDiff, LTrajDiffConfig, mid_config
 from trackfuse.predictor.normalize import Normalizer
 from trackfuse.predictor.windows import WindowConfig
 
@@ -128,16 +131,24 @@ def read_payload(path: str | Path) -> dict:
     return payload
 
 
+def config_dict(name: str, stored: dict) -> dict:
+    """The stored config of model `name` with the fields it predates filled in with the values
+    that reproduce its behaviour (`model.LEGACY_CONFIG`: e.g. residual=False)."""
+    d = dict(stored)
+    if name in DIFFUSION_MODELS:
+        d = {**LEGACY_CONFIG, **d}
+    else:
+        d.pop("name", None)
+    return d
+
+
 def load_checkpoint(path: str | Path | None = None) -> Checkpoint:
     """Load a checkpoint (default: the shipped weights/ltrajdiff.pt)."""
     path = Path(path) if path is not None else DEFAULT_WEIGHTS
     payload = read_payload(path)
     name = payload["model"]
     try:
-        cfg_dict = dict(payload["config"])
-        if name not in DIFFUSION_MODELS:
-            cfg_dict.pop("name", None)
-        cfg = make_config(name, **cfg_dict)
+        cfg = make_config(name, **config_dict(name, payload["config"]))
         window = WindowConfig(
             **{**payload["window"], "channels": tuple(payload["window"]["channels"])}
         )

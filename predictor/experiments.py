@@ -12,7 +12,8 @@ given, so all-frame numbers add nothing):
 1. random obstruction (RMS masks, r ~ U(0,1), fixed seed, the same masks for every model):
    every baseline and LTrajDiff, mean +- std over the training seeds;
 2. extremely short input: 10 of 50 and 1 of 50 frames seen (random positions, fixed seed);
-3. module ablation (w/o RMS, MFM, TAM, LEM); 4. modality ablation (w/o mobile, w/o visual);
+3. module ablation (w/o RMS, MFM, TAM, LEM, and w/o residual: diffusion over x_0 itself);
+4. modality ablation (w/o mobile, w/o visual);
 5. sampler: DDPM with every training step against DDIM with 5/10/20/50 steps: accuracy and
    milliseconds per batch of 32 windows on this machine; and the time to fill all hidden
    spans of 32 tracks with the default filler.
@@ -60,6 +61,9 @@ ABLATIONS = {
     "w/o MFM": {"use_mfm": False},
     "w/o TAM": {"use_tam": False},
     "w/o LEM": {"use_lem": False},
+    # not in the paper: the diffusion over x_0 itself instead of the residual to the
+    # interpolated / extrapolated base (the formulation of checkpoints before `residual`)
+    "w/o residual": {"residual": False},
 }
 
 

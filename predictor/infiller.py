@@ -1,7 +1,8 @@
 """Trained predictors behind the one `Infiller` interface (trackfuse.infill).
 
 `PredictorInfiller` wraps any checkpoint: LTrajDiff and MID are sampled with DDIM (default 5
-steps) or DDPM, the regression baselines run one forward pass. All windows of a call go through
+steps) or DDPM through `LTrajDiff.sample` (which adds the residual base back when the
+checkpoint's config has `residual` on), the regression baselines run one forward pass. All windows of a call go through
 the network together (in chunks of `batch_size`), never one window at a time.
 
 Behaviour at the edges (documented, tested):
@@ -32,7 +33,7 @@ import torch
 from trackfuse.channels import PHONE_CHANNELS
 from trackfuse.infill import InfillBatch, Infiller, InfillResult
 from trackfuse.predictor.checkpoint import Checkpoint, load_checkpoint
-from trackfuse.predictor.scheduler import DDIMScheduler, DDPMScheduler, sample_loop
+from trackfuse.predictor.scheduler import DDIMScheduler, DDPMScheduler
 
 
 class PredictorInfiller(Infiller):
@@ -41,9 +42,10 @@ class PredictorInfiller(Infiller):
     Args:
         checkpoint: a loaded Checkpoint, or a path (None: the shipped LTrajDiff weights).
         sampler: "ddim" or "ddpm" (diffusion models only).
-        steps: DDIM steps. Default 5: with the y_0-predicting default checkpoint fewer steps
-            were both faster and more accurate (sampler table: MSE-T 724 / 1077 / 1626 / 2329 /
-            7249 at 5 / 10 / 20 / 50 DDIM / 1000 DDPM steps); more steps add sample variance.
+        steps: DDIM steps. Default 5: with the shipped (residual, y_0-predicting) checkpoint
+            fewer steps were both faster and more accurate (hidden-frame MSE-T 747 / 880 /
+            1352 px² at DDIM 5 / DDIM 10 / DDPM 1000 on the simulated test windows; README);
+            more steps add sample variance.
         samples: samples per window; > 1 gives their mean and the per-frame spread.
         eta: DDIM noise (0: deterministic).
         write_back: write the seen frames back after every reverse step (inpainting).
@@ -242,19 +244,9 @@ class PredictorInfiller(Infiller):
         x = torch.nan_to_num(prep.x)
         n, t = mask.shape
         k = self.samples
-        if self.diffusion:
-            memory = self.model.encode(x, mask, prep.phone)  # (n, S, D)
-            memory = memory.repeat_interleave(k, dim=0)  # (n k, S, D)
-            use_wb = self.write_back and self.cfg.use_visual
-            y = sample_loop(
-                self.model.denoiser.bind(memory),  # memory K/V projected once
-                self.scheduler,
-                (n * k, t, 5),
-                known=x.repeat_interleave(k, dim=0) if use_wb else None,
-                mask=mask.repeat_interleave(k, dim=0) if use_wb else None,
-                generator=gen,
-                device=dev,
-            ).view(n, k, t, 5)
+        if self.diffusion:  # base + residual (or x itself), (n, k, T, 5)
+            y = self.model.sample(x, mask, prep.phone, self.scheduler, samples=k,
+                                  write_back=self.write_back, generator=gen)  # fmt: skip
         else:
             y = self.model.predict(x, mask, prep.phone, context=prep.context,
                                    group=torch.zeros(n, dtype=torch.long, device=dev))[:, None]  # fmt: skip

@@ -3,11 +3,12 @@
     python -m trackfuse.predictor.make_default [--corpus runs/corpus] [--minutes 25]
 
 It simulates the training and validation corpus with trackfuse.sim (if not there yet; scenes
-already written are kept), trains LTrajDiff with the default config on 2 threads within the
-time budget (early stopping, the best epoch kept), evaluates it on the validation windows
-(DDIM 10 steps, RMS masks), and writes the checkpoint plus a model card
-(predictor/weights/ltrajdiff.json: command, data, minutes, metrics). Seeded: the same command
-gives the same corpus and, on the same machine and thread count, the same weights.
+already written are kept), trains LTrajDiff with `DEFAULT_OVERRIDES` on `--threads` threads
+(default 1) within the time budget (early stopping, the best epoch kept), evaluates it on the
+validation windows (DDIM 5 and 10 steps, RMS masks; linear interpolation on the same windows
+for reference), and writes the checkpoint plus a model card (predictor/weights/ltrajdiff.json:
+command, data, minutes, metrics). Seeded: the same command gives the same corpus and, on the
+same machine and thread count, the same weights.
 """
 
 from __future__ import annotations
@@ -25,8 +26,11 @@ from trackfuse.predictor.checkpoint import DEFAULT_WEIGHTS
 from trackfuse.predictor.train import TrainConfig, train
 from trackfuse.predictor.windows import WindowConfig, load_windows
 
-#: the model config of the shipped checkpoint (everything else: LTrajDiffConfig defaults)
-DEFAULT_OVERRIDES: dict = {"prediction_type": "sample"}
+#: the model config of the shipped checkpoint (everything else: LTrajDiffConfig defaults; the
+#: residual fields are spelled out although they are the defaults, so the card shows them)
+DEFAULT_OVERRIDES: dict = {"prediction_type": "sample", "residual": True,
+                           "base_extrapolation": "velocity", "base_max_offset": 2.0,
+                           "seen_loss_weight": 0.3, "residual_scale": 0.1}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -74,12 +78,13 @@ def main(argv: list[str] | None = None) -> int:
     res = train("ltrajdiff", train_w, val_w, model_overrides=DEFAULT_OVERRIDES, cfg=cfg, window=window,
                 out=args.out, data_description={"corpus": str(corpus), "train_scenes": args.train_scenes,
                                                 "val_scenes": args.val_scenes, "simulator": "trackfuse.sim"})  # fmt: skip
-    from trackfuse.predictor.experiments import evaluate, fixed_masks
+    from trackfuse.predictor.experiments import REFERENCE, evaluate, fixed_masks
     from trackfuse.predictor.infiller import PredictorInfiller
 
-    metrics = evaluate(
-        PredictorInfiller(args.out), val_w, fixed_masks(len(val_w), val_w.length, "random")
-    )
+    masks = fixed_masks(len(val_w), val_w.length, "random")
+    metrics = {f"val_metrics_ddim{steps}_hidden_frames": evaluate(PredictorInfiller(args.out, steps=steps), val_w, masks)
+               for steps in (10, 5)}  # fmt: skip
+    metrics["val_linear_hidden_frames"] = evaluate(REFERENCE["linear"](), val_w, masks)
     card = {
         "command": "python -m trackfuse.predictor.make_default "
         + " ".join(argv if argv is not None else sys.argv[1:]),
@@ -91,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         "best_val_loss": res.best_val,
         "minutes_total": round((time.monotonic() - t0) / 60.0, 1),
         "threads": args.threads,
-        "val_metrics_ddim10_hidden_frames": metrics,
+        **metrics,
         "units": "mse_t: px^2 (cx, cy, w, h) + m^2 (depth); iou_d unclamped",
     }
     atomic_write_text(Path(args.out).with_suffix(".json"), json.dumps(card, indent=1) + "\n")

@@ -11,8 +11,14 @@ trackfuse.predictor.normalize (layouts relative to the last seen box, z-scored p
     MFM   (mu, sigma) = f(e);  z = sigma * g(o) + mu                          -> z (B, T, D)
     denoiser  transformer decoder on the noisy layouts y_k + step embedding,
           cross-attending to z, predicts y_0 or eps                           -> (B, T, 5)
-    loss  || y0_hat - x ||^2 (or the paper's || eps_hat - eps ||^2),
-          y_k = sqrt(a_bar_k) x + sqrt(1 - a_bar_k) eps, one random k per window
+    residual  (config `residual`, default on) the diffusion runs over
+          r_0 = (x - base) / residual_scale, base = residual_base(x on the seen frames, m):
+          linear interpolation between the seen frames, the end velocity (clamped) or a
+          constant beyond them; r_0 = 0 on the seen frames (written back as 0); the sample
+          is base + residual_scale r. Off, or without the visual input: over x itself.
+    loss  sum_t w_t || y0_hat_t - r_0,t ||^2 / sum_t w_t (or the paper's eps_hat - eps),
+          y_k = sqrt(a_bar_k) r_0 + sqrt(1 - a_bar_k) eps, one random k per window,
+          w_t = 1 on hidden frames, `seen_loss_weight` on seen ones
 
 Switches (the ablations, by config, not by copies): use_rms, use_tam, use_lem, use_mfm,
 use_mobile, use_visual. MID (a baseline) is this network with TAM, LEM and MFM off: the
@@ -30,9 +36,15 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from trackfuse.predictor.scheduler import DDPMScheduler, sample_loop
 from trackfuse.predictor.windows import _check_bounds
 
 LAYOUT_DIM = 5
+BASE_EXTRAPOLATIONS = ("constant", "velocity")
+#: the values of the fields added after version-1 checkpoints were first written that
+#: reproduce the behaviour of those checkpoints (a missing key loads as these)
+LEGACY_CONFIG = {"residual": False, "base_extrapolation": "constant", "base_max_offset": 1.0,
+                 "seen_loss_weight": 1.0, "residual_scale": 1.0}  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -56,6 +68,25 @@ class LTrajDiffConfig:
         use_tam / use_lem / use_mfm: the modules (off: see the module docstring).
         use_mobile: feed the phone signal; use_visual: feed the seen layouts (off: the model
             predicts from the phone alone, layouts normalised absolutely).
+        residual: diffuse the residual r_0 = x_0 - base over `residual_base` of the seen
+            frames instead of x_0 itself; the sample is base + r. Only where use_visual is on:
+            the "w/o visual" model has no seen frames, its base is 0 (it diffuses x_0).
+            Checkpoints written before this field existed load with residual=False.
+        base_extrapolation: the base before the first / after the last seen frame:
+            "constant" (the nearest seen layout) or "velocity" (continue the velocity of the
+            two nearest seen frames, the offset clamped to +-`base_max_offset`).
+        base_max_offset: clamp of the velocity extrapolation, in normalised layout units
+            (1 = the RMS offset from the last seen box on the training split); raising it
+            trusts the end velocity further from the last seen frame.
+        residual_scale: the diffusion runs over (x_0 - base) / residual_scale. The residual
+            is small (RMS about 0.15 on hidden frames in normalised units), so a scale below 1
+            brings it nearer the unit noise and makes the network's output error smaller in
+            layout units; the sampler clips its y_0 estimate at +-10, i.e. the residual at
+            +-10 residual_scale.
+        seen_loss_weight: weight of the seen frames in the loss (hidden frames weigh 1),
+            where the visual input is on (w/o visual every frame weighs 1): the sampler
+            overwrites the seen frames (and with the residual their target is exactly 0),
+            so a small weight spends the capacity on the hidden frames.
     """
 
     length: int = field(default=50, metadata={"bounds": (2, 1000)})
@@ -76,6 +107,11 @@ class LTrajDiffConfig:
     use_mfm: bool = True
     use_mobile: bool = True
     use_visual: bool = True
+    residual: bool = True
+    base_extrapolation: str = "velocity"
+    base_max_offset: float = field(default=2.0, metadata={"bounds": (0.0, 100.0)})
+    seen_loss_weight: float = field(default=0.3, metadata={"bounds": (0.0, 1.0)})
+    residual_scale: float = field(default=0.1, metadata={"bounds": (1e-3, 100.0)})
 
     def __post_init__(self) -> None:
         _check_bounds(self)
@@ -89,6 +125,11 @@ class LTrajDiffConfig:
             raise ValueError(f"schedule must be 'cosine' or 'linear', got {self.schedule!r}")
         if not (self.use_mobile or self.use_visual):
             raise ValueError("at least one of use_mobile and use_visual must be on")
+        if self.base_extrapolation not in BASE_EXTRAPOLATIONS:
+            raise ValueError(
+                f"base_extrapolation must be one of {BASE_EXTRAPOLATIONS}, "
+                f"got {self.base_extrapolation!r}"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -137,6 +178,61 @@ def interpolate_masked(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     out = xp + w * (xn - xp)
     out = torch.where(mask[..., None], x, out)
     return torch.where(mask.any(dim=1)[:, None, None], out, torch.zeros_like(out))
+
+
+def residual_base(
+    x: torch.Tensor,
+    mask: torch.Tensor,
+    *,
+    extrapolation: str = "constant",
+    max_offset: float = 1.0,
+) -> torch.Tensor:
+    """The base the residual diffusion is relative to, from the seen frames only.
+
+    Between seen frames: linear interpolation (`interpolate_masked`). Beyond the first / last
+    seen frame: "constant" repeats the nearest seen layout; "velocity" continues the velocity
+    of the two nearest seen frames (x_last + v (t - t_last), v = (x_last - x_second) /
+    (t_last - t_second) per frame), the offset clamped to +-max_offset per component; a
+    window with one seen frame stays constant.
+
+    Args:
+        x: (B, T, D) normalised layouts (hidden frames are not read); mask: (B, T) bool.
+        extrapolation: "constant" or "velocity"; max_offset: in the units of x.
+    Returns:
+        (B, T, D), equal to x on the seen frames; 0 for rows with no seen frame.
+    """
+    x = torch.nan_to_num(torch.where(mask[..., None], x, torch.zeros_like(x)))
+    base = interpolate_masked(x, mask)  # (B, T, D)
+    if extrapolation == "constant":
+        return base
+    if extrapolation != "velocity":
+        raise ValueError(
+            f"extrapolation must be one of {BASE_EXTRAPOLATIONS}, got {extrapolation!r}"
+        )
+    b, t, d = x.shape
+    idx = torch.arange(t, device=x.device).expand(b, t)  # (B, T)
+    rows = torch.arange(b, device=x.device)
+    for tail in (True, False):
+        if tail:  # the last two seen frames
+            end = torch.where(mask, idx, -1).amax(dim=1)  # (B,)
+            second = torch.where(mask & (idx < end[:, None]), idx, -1).amax(dim=1)
+            beyond = idx > end[:, None]
+            ok = second >= 0
+        else:  # the first two seen frames
+            end = torch.where(mask, idx, t).amin(dim=1)
+            second = torch.where(mask & (idx > end[:, None]), idx, t).amin(dim=1)
+            beyond = idx < end[:, None]
+            ok = second < t
+        e, s = end.clamp(0, t - 1), second.clamp(0, t - 1)
+        # change per frame moving away from the seen frames (forwards at the tail,
+        # backwards at the head), so the offset grows with |t - t_end| on both sides
+        v = (x[rows, e] - x[rows, s]) / (e - s).abs().clamp(min=1).to(x.dtype)[:, None]  # (B, D)
+        steps = (idx - e[:, None]).abs().to(x.dtype)[..., None]  # (B, T, 1)
+        offset = (v[:, None] * steps).clamp(-max_offset, max_offset)  # (B, T, D)
+        extra = x[rows, e][:, None] + offset
+        use = (beyond & ok[:, None] & mask.any(dim=1)[:, None])[..., None]
+        base = torch.where(use, extra, base)
+    return base
 
 
 # ----------------------------------------------------------------------------- blocks
@@ -306,8 +402,6 @@ class LTrajDiff(nn.Module):
         self.lem = LEM(cfg) if (cfg.use_lem and cfg.use_visual) else None
         self.mfm = MFM(cfg) if (cfg.use_mfm and self.lem is not None) else None
         self.denoiser = Denoiser(cfg)
-        from trackfuse.predictor.scheduler import DDPMScheduler
-
         self.train_scheduler = DDPMScheduler(cfg.diffusion_steps, schedule=cfg.schedule,
                                              prediction_type=cfg.prediction_type)  # fmt: skip
 
@@ -337,6 +431,62 @@ class LTrajDiff(nn.Module):
     def denoise(self, y: torch.Tensor, k: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
         return self.denoiser(y, k, memory)
 
+    @property
+    def residual(self) -> bool:
+        """True when the diffusion runs over the residual to `base` (config `residual` and
+        the visual input on; the "w/o visual" model has no seen frames to build a base)."""
+        return self.cfg.residual and self.cfg.use_visual
+
+    def base(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """(B, T, 5) the layouts the diffusion is relative to, from the seen frames of x only:
+        `residual_base` with the configured extrapolation, or 0 when `residual` is off."""
+        if not self.residual:
+            return torch.zeros_like(x)
+        return residual_base(x, mask, extrapolation=self.cfg.base_extrapolation,
+                             max_offset=self.cfg.base_max_offset)  # fmt: skip
+
+    @torch.no_grad()
+    def sample(
+        self,
+        x: torch.Tensor,
+        mask: torch.Tensor,
+        phone: torch.Tensor,
+        scheduler: DDPMScheduler,
+        *,
+        samples: int = 1,
+        write_back: bool = True,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """Sample whole windows in model space (eval mode).
+
+        Args:
+            x: (B, T, 5) normalised layouts (only seen frames read); mask: (B, T) bool;
+            phone: (B, T, C) normalised; scheduler: `set_timesteps` already called.
+            samples: k samples per window; write_back: write the seen frames back after
+                every step (inpainting; with the residual the written value is r = 0), only
+                where the visual input is on.
+        Returns:
+            (B, k, T, 5): base + residual_scale r for every sample (x itself, base = 0,
+            without the residual).
+        """
+        n, t, d = x.shape
+        x = torch.nan_to_num(torch.where(mask[..., None], x, torch.zeros_like(x)))
+        base = self.base(x, mask)  # (n, T, 5)
+        memory = self.encode(x, mask, phone).repeat_interleave(samples, dim=0)  # (n k, S, D)
+        use_wb = write_back and self.cfg.use_visual
+        s = self.cfg.residual_scale if self.residual else 1.0
+        known = ((x - base) / s).repeat_interleave(samples, dim=0)  # exactly 0 on seen frames
+        r = sample_loop(
+            self.denoiser.bind(memory),  # memory K/V projected once
+            scheduler,
+            (n * samples, t, d),
+            known=known if use_wb else None,
+            mask=mask.repeat_interleave(samples, dim=0) if use_wb else None,
+            generator=generator,
+            device=x.device,
+        ).view(n, samples, t, d)
+        return base[:, None] + s * r
+
     def forward(self, *args, **kwargs) -> torch.Tensor:  # noqa: ANN002, ANN003
         """The training loss (so DistributedDataParallel's forward hooks see it)."""
         return self.loss(*args, **kwargs)
@@ -355,15 +505,31 @@ class LTrajDiff(nn.Module):
         group: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
-        """L2 loss of the denoiser at one random step k per window (on eps, or on y_0 with
-        prediction_type "sample"). x0 (B, T, 5) normalised."""
+        """Weighted L2 loss of the denoiser at one random step k per window (on eps, or on
+        the clean sample with prediction_type "sample"). The clean sample is r_0 = x0 - base
+        (the residual, `base` from the seen frames only) or x0 itself (residual off).
+
+        Args:
+            x0: (B, T, 5) normalised layouts, every frame (the hidden ones are the targets);
+            mask: (B, T) bool seen; phone: (B, T, C) normalised.
+        Returns:
+            scalar: sum_t w_t ||out_t - target_t||^2 / (5 sum_t w_t), w_t = 1 on hidden
+            frames and `seen_loss_weight` on seen ones (1, or no visual input: the mean).
+        """
         del context, group
         b = x0.shape[0]
         k = torch.randint(0, self.cfg.diffusion_steps, (b,), generator=generator).to(x0.device)
         eps = torch.randn(x0.shape, generator=generator).to(x0.device)
-        y = self.train_scheduler.add_noise(x0, eps, k)  # y_k = sqrt(a_bar) x0 + sqrt(1-a_bar) eps
+        r0 = x0 - self.base(x0, mask)  # (B, T, 5); 0 on the seen frames with the residual
+        if self.residual:
+            r0 = r0 / self.cfg.residual_scale
+        y = self.train_scheduler.add_noise(r0, eps, k)  # y_k = sqrt(a_bar) r0 + sqrt(1-a_bar) eps
         out = self.denoise(y, k, self.encode(x0, mask, phone))
-        return F.mse_loss(out, x0 if self.cfg.prediction_type == "sample" else eps)
+        target = r0 if self.cfg.prediction_type == "sample" else eps
+        if self.cfg.seen_loss_weight == 1.0 or not self.cfg.use_visual:
+            return F.mse_loss(out, target)
+        w = torch.where(mask, self.cfg.seen_loss_weight, 1.0).to(out.dtype)[..., None]  # (B, T, 1)
+        return ((out - target) ** 2 * w).sum() / (w.sum() * out.shape[-1]).clamp(min=1e-12)
 
 
 def mid_config(**kw) -> LTrajDiffConfig:

@@ -34,6 +34,7 @@ import torch.nn as nn
 from trackfuse.predictor.checkpoint import (
     MODEL_NAMES,
     build_model,
+    config_dict,
     make_config,
     read_payload,
     save_checkpoint,
@@ -238,7 +239,7 @@ def train(
             raise ValueError(
                 f"{out}: holds model {payload['model']!r} without a training state for {name!r}"
             )
-        if payload["config"] != model_cfg.to_dict():
+        if config_dict(name, payload["config"]) != config_dict(name, model_cfg.to_dict()):
             raise ValueError(f"{out}: model config differs from this run; cannot resume")
         norm = Normalizer.from_dict(payload["normalizer"])
         model.load_state_dict(ts["model"])

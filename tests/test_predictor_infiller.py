@@ -182,3 +182,36 @@ def test_shipped_default_checkpoint_loads_and_fills(windows) -> None:
     res = filler.fill(_batch(windows, m))
     assert np.isfinite(res.layouts).all()
     np.testing.assert_array_equal(res.layouts[m], windows.layouts[m])
+
+
+@pytest.mark.parametrize("extrapolation", ["constant", "velocity"])
+def test_residual_zero_model_fills_like_linear_interpolation(windows, extrapolation) -> None:
+    """With the residual on, an untrained model whose denoiser outputs 0 samples r = 0: the
+    filler returns the base, i.e. linear interpolation between seen frames (in pixels and
+    metres; the normalisation is affine) and, with "velocity", the centre extrapolated as
+    LinearInfiller does (the base also extrapolates w, h and depth; LinearInfiller holds them)."""
+    from trackfuse.infillers import LinearInfiller
+    from trackfuse.predictor.checkpoint import Checkpoint
+    from trackfuse.predictor.model import LTrajDiff, LTrajDiffConfig
+    from trackfuse.predictor.normalize import Normalizer
+    from trackfuse.predictor.windows import WindowConfig
+
+    torch.manual_seed(0)
+    cfg = LTrajDiffConfig(**TINY, base_extrapolation=extrapolation, base_max_offset=100.0)
+    model = LTrajDiff(cfg)
+    torch.nn.init.zeros_(model.denoiser.fc_out.weight)
+    torch.nn.init.zeros_(model.denoiser.fc_out.bias)
+    ckpt = Checkpoint("ltrajdiff", model.eval(), cfg, Normalizer.fit(windows), WindowConfig(),
+                      {}, None)  # fmt: skip
+    m = _gap_mask(len(windows))
+    m[:, 42:] = False  # and a hidden tail
+    batch = _batch(windows, m)
+    got = PredictorInfiller(ckpt, steps=5).fill(batch).layouts
+    lin = LinearInfiller(max_gap_s=1e6, extrapolate=True, max_extrapolate_s=1e6).fill(batch).layouts
+    inner = ~m[0] & (np.arange(50) < 42)
+    np.testing.assert_allclose(got[:, inner], lin[:, inner], rtol=0, atol=1e-3)
+    tail = ~m[0] & ~inner
+    if extrapolation == "velocity":  # linear continues the centre's velocity (holds w, h, d)
+        np.testing.assert_allclose(got[:, tail, :2], lin[:, tail, :2], rtol=0, atol=1e-3)
+    else:  # constant beyond the last seen frame
+        np.testing.assert_allclose(got[:, tail], np.repeat(got[:, 41:42], tail.sum(), axis=1))

@@ -12,6 +12,7 @@ from trackfuse.predictor.model import (
     interpolate_masked,
     mid_config,
     random_mask,
+    residual_base,
 )
 from trackfuse.predictor.scheduler import (
     DDIMScheduler,
@@ -188,3 +189,89 @@ def test_bound_denoiser_equals_the_module() -> None:
     model.train()
     with pytest.raises(RuntimeError, match="inference"):
         model.denoiser.bind(mem)
+
+
+# ----------------------------------------------------------------------------- residual
+def test_residual_base_extrapolates_the_end_velocity_clamped() -> None:
+    # seen at frames 2, 3 (value 1 -> 2) and 6 (value 4): linear between, velocity beyond
+    x = torch.tensor([[0.0, 0.0, 1.0, 2.0, 0.0, 0.0, 4.0, 0.0, 0.0]])[..., None]
+    m = torch.tensor([[False, False, True, True, False, False, True, False, False]])
+    const = residual_base(x, m)
+    torch.testing.assert_close(const, interpolate_masked(x, m))
+    vel = residual_base(x, m, extrapolation="velocity", max_offset=100.0)[0, :, 0]
+    # head: velocity of frames 2 -> 3 (+1 per frame) backwards; tail: frames 3 -> 6 (+2/3)
+    expected = torch.tensor([-1.0, 0.0, 1.0, 2.0, 8 / 3, 10 / 3, 4.0, 14 / 3, 16 / 3])
+    torch.testing.assert_close(vel, expected)
+    clamped = residual_base(x, m, extrapolation="velocity", max_offset=1.0)[0, :, 0]
+    torch.testing.assert_close(clamped[[0, 7, 8]], torch.tensor([0.0, 14 / 3, 5.0]))
+    one = torch.zeros(1, 9, dtype=torch.bool)
+    one[0, 4] = True  # one seen frame: no velocity, constant
+    assert torch.all(residual_base(x + 3.0, one, extrapolation="velocity") == 3.0)
+    x_hidden_changed = torch.where(m[..., None], x, torch.full_like(x, float("nan")))
+    torch.testing.assert_close(  # hidden frames are never read
+        residual_base(x_hidden_changed, m, extrapolation="velocity"),
+        residual_base(x, m, extrapolation="velocity"),
+    )
+    with pytest.raises(ValueError, match="base_extrapolation"):
+        LTrajDiffConfig(base_extrapolation="quadratic")
+
+
+def _zero_output(model: LTrajDiff) -> LTrajDiff:
+    """An untrained model whose denoiser outputs exactly 0 (y0_hat = 0)."""
+    nn_out = model.denoiser.fc_out
+    torch.nn.init.zeros_(nn_out.weight)
+    torch.nn.init.zeros_(nn_out.bias)
+    return model.eval()
+
+
+@pytest.mark.parametrize("extrapolation", ["constant", "velocity"])
+def test_residual_sample_of_a_zero_model_is_the_base(extrapolation: str) -> None:
+    torch.manual_seed(0)
+    cfg = LTrajDiffConfig(**SMALL, base_extrapolation=extrapolation, residual_scale=0.5)
+    model = _zero_output(LTrajDiff(cfg))
+    gen = torch.Generator().manual_seed(0)
+    x, ph = torch.randn(6, 20, 5, generator=gen), torch.randn(6, 20, 3, generator=gen)
+    m = random_mask(6, 20, generator=gen)
+    s = DDIMScheduler(50, prediction_type="sample")
+    s.set_timesteps(5)
+    y = model.sample(x, m, ph, s, samples=2, generator=gen)  # (6, 2, 20, 5)
+    base = residual_base(x, m, extrapolation=extrapolation, max_offset=cfg.base_max_offset)
+    torch.testing.assert_close(y, base[:, None].expand_as(y), atol=1e-6, rtol=0)
+    torch.testing.assert_close(y[:, 0][m], x[m])  # seen frames: residual 0, the input back
+    # the paper's formulation (residual off) samples x itself: a zero model gives 0
+    plain = _zero_output(LTrajDiff(LTrajDiffConfig(**SMALL, residual=False)))
+    y0 = plain.sample(x, m, ph, s, generator=gen)[:, 0]
+    torch.testing.assert_close(y0[m], x[m])  # written back
+    torch.testing.assert_close(y0[~m], torch.zeros_like(y0[~m]), atol=1e-6, rtol=0)
+
+
+def test_residual_loss_targets_and_switches() -> None:
+    torch.manual_seed(0)
+    gen = torch.Generator().manual_seed(0)
+    x, ph = torch.randn(4, 20, 5, generator=gen), torch.randn(4, 20, 3, generator=gen)
+    m = random_mask(4, 20, generator=gen)
+    model = LTrajDiff(LTrajDiffConfig(**SMALL, base_extrapolation="velocity"))
+    assert model.residual
+    # the base reads only the seen frames, so the residual target is 0 there
+    r0 = x - model.base(x, m)
+    assert torch.all(r0[m] == 0) and torch.any(r0[~m] != 0)
+    # w/o visual: no seen layouts, the residual is off (base 0) whatever the config says
+    blind = LTrajDiff(LTrajDiffConfig(**SMALL, use_visual=False))
+    assert blind.cfg.residual and not blind.residual
+    assert torch.all(blind.base(x, m) == 0)
+    # seen_loss_weight 0: the loss is the mean over the hidden frames only, so it does not
+    # change with what the denoiser outputs on the seen frames
+    w0 = LTrajDiff(LTrajDiffConfig(**SMALL, seen_loss_weight=0.0)).eval()
+    calls = []
+
+    def spy(y: torch.Tensor, k: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
+        out = torch.zeros_like(y)
+        calls.append(out)
+        return torch.where(m[..., None], torch.full_like(y, 1e3 * len(calls)), out)
+
+    w0.denoise = spy  # type: ignore[method-assign]
+    a = w0.loss(x, m, ph, generator=torch.Generator().manual_seed(1))
+    b = w0.loss(x, m, ph, generator=torch.Generator().manual_seed(1))
+    torch.testing.assert_close(a, b)
+    r0 = (x - w0.base(x, m))[~m] / w0.cfg.residual_scale
+    torch.testing.assert_close(a, r0.pow(2).mean())

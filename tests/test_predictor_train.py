@@ -164,3 +164,37 @@ def test_cli_train_on_sequence_folders(tmp_path, capsys) -> None:
     assert cli_main([*args[:-4], "--set", "nonsense=1"]) == 1  # clear error, exit code 1
     assert "no settings ['nonsense']" in capsys.readouterr().err
     assert cli_main(["train", "--data", str(tmp_path / "nowhere"), "--out", str(out)]) == 1
+
+
+def test_residual_config_round_trips_and_old_checkpoints_load_as_residual_off(
+    data, tmp_path
+) -> None:
+    from trackfuse.predictor.model import LEGACY_CONFIG
+
+    tr, va = data
+    out = tmp_path / "res.pt"
+    ov = {**TINY, "residual": True, "base_extrapolation": "velocity", "base_max_offset": 1.5,
+          "seen_loss_weight": 0.25, "residual_scale": 0.5}  # fmt: skip
+    train("ltrajdiff", tr, va, model_overrides=ov, cfg=TrainConfig(epochs=1, batch_size=16),
+          out=out, progress=False)  # fmt: skip
+    ck = load_checkpoint(out)
+    for key, value in ov.items():
+        assert getattr(ck.config, key) == value
+    assert ck.model.residual
+    # a checkpoint written before the residual existed: its config lacks the new keys
+    p = read_payload(out)
+    old_cfg = {k: v for k, v in p["config"].items() if k not in LEGACY_CONFIG}
+    old = tmp_path / "old.pt"
+    torch.save({**p, "config": old_cfg}, old)
+    legacy = load_checkpoint(old)
+    assert not legacy.config.residual and not legacy.model.residual
+    assert legacy.config.base_extrapolation == "constant"
+    assert legacy.config.seen_loss_weight == 1.0 and legacy.config.residual_scale == 1.0
+    for a, b in zip(legacy.model.parameters(), ck.model.parameters()):
+        assert torch.equal(a, b)  # the same weights, read as the paper's formulation
+    # resuming the old run: its config compares equal to a run with the legacy values
+    old_ts = tmp_path / "old_ts.pt"
+    torch.save({**p, "config": old_cfg}, old_ts)
+    train("ltrajdiff", tr, va, model_overrides={**TINY, **LEGACY_CONFIG},
+          cfg=TrainConfig(epochs=2, batch_size=16), out=old_ts, resume=True, progress=False)  # fmt: skip
+    assert read_payload(old_ts)["train_state"]["epoch"] == 2
