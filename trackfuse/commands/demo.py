@@ -13,7 +13,7 @@ truth drawn, then tracks it four ways with the fusion pipeline (trackfuse.pipeli
 
 It prints and writes the table (OUT/results.md, results.json: HOTA, IDF1, ID switches,
 occluded_recall, IoU-D on the hidden spans, frames per second), a comparison plot
-(OUT/comparison.png) and the annotated video of the last run (OUT/annotated.mp4: predicted
+(OUT/comparison.png) and the annotated video of the best run by HOTA (OUT/annotated.mp4: predicted
 boxes dashed with their spread, phone ids in the labels). A component that is not there (no
 shipped LTrajDiff checkpoint in predictor/weights/) is reported plainly and its row is
 skipped; no number is ever made up.
@@ -104,9 +104,9 @@ DEMO_COLUMNS = ("HOTA", "IDF1", "IDSW", "occluded_recall", "iou_d_hidden", "fps"
 def compare(
     seq_dir: Path, out: Path, *, video: bool = True, checkpoint: str | None = None
 ) -> list[dict]:
-    """The issue-6 three-way comparison on one sequence folder: prints and writes the table
+    """The issue-6 comparison on one sequence folder: prints and writes the table
     (OUT/results.md, results.json), the plot (OUT/comparison.png) and, with `video`, the
-    annotated video of the best run that ran (OUT/annotated.mp4). A run whose component is
+    annotated video of the best run by HOTA (OUT/annotated.mp4). A run whose component is
     missing (the LTrajDiff checkpoint) is reported as not run."""
     from trackfuse.datasets import Sequence, write_tracks
     from trackfuse.io_atomic import atomic_write_text
@@ -124,6 +124,7 @@ def compare(
     probe.close()
     rows: list[dict] = []
     last_ok: tuple[str, list] | None = None
+    best_hota = float("-inf")
     for name, phones, infill in DEMO_RUNS:
         t1 = time.perf_counter()
         try:
@@ -139,7 +140,8 @@ def compare(
         run_dir = out / "runs" / name.replace(" + ", "+").replace(" ", "_")
         write_tracks(run_dir, tracks, size)
         rows.append(r)
-        last_ok = (name, tracks)
+        if last_ok is None or r["HOTA"] > best_hota:  # the video shows the best run
+            last_ok, best_hota = (name, tracks), float(r["HOTA"])
         print(f"{name}: {r['frames']} frames in {time.perf_counter() - t1:.1f} s")
     table = write_table(rows, DEMO_COLUMNS)
     print()
