@@ -590,10 +590,11 @@ class Pipeline:
         from trackfuse.association import offline
 
         tables = offline.phone_tables(self._phone_frames, self._times)
+        cfg = offline.OfflineConfig(matcher=self.matcher.config)  # the matcher's cost terms
         scores = offline.track_phone_scores(
-            tracks, tables, self.matcher.camera, frame_rate=self.matcher.frame_rate
+            tracks, tables, self.matcher.camera, config=cfg, frame_rate=self.matcher.frame_rate
         )
-        got = offline.assign_phones(tracks, scores, tables.ids)
+        got = offline.assign_phones(tracks, scores, tables.ids, config=cfg)
         return [dataclasses.replace(t, phone_id=got.get(t.track_id)) for t in tracks]
 
     def _stitch(self, tracks: list[Track]) -> list[Track]:
