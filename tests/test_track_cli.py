@@ -171,3 +171,20 @@ def test_unknown_checkpoint_is_a_clear_error(tmp_path: Path) -> None:
     write_scene(simulate_scene("campus", 3, frames=30, render=False), seq, video=False)
     missing = tmp_path / "nope.pt"
     assert main(["track", str(seq), "--out", str(tmp_path / "o"), "--infill", str(missing)]) == 1
+
+
+def test_infill_auto_is_pdr_with_phones_and_linear_without(tmp_path: Path) -> None:
+    from trackfuse.cli import main
+    from trackfuse.sim import simulate_scene, write_scene
+
+    seq = tmp_path / "campus"
+    write_scene(simulate_scene("campus", 3, frames=150, render=False), seq, video=False)
+
+    def run(name: str, *extra: str) -> str:
+        assert main(["track", str(seq), "--out", str(tmp_path / name), "--no-progress",
+                     *extra]) == 0  # fmt: skip
+        return (tmp_path / name / "tracks.txt").read_text()
+
+    assert run("auto") == run("pdr", "--infill", "pdr")
+    assert run("auto-cam", "--no-phones") == run("lin-cam", "--no-phones", "--infill", "linear")
+    assert run("auto") != run("lin", "--infill", "linear")  # the phones' filler is not linear
