@@ -8,7 +8,7 @@ import pytest
 from trackfuse.association.matcher import PhoneMatcher
 from trackfuse.datasets import CameraModel
 from trackfuse.tracker import Tracker, TrackerConfig
-from trackfuse.types import Detections, PhoneFrame
+from trackfuse.types import Detections, PhoneFrame, State
 
 CAM = CameraModel(1000.0, 1000.0, 640.0, 360.0)
 
@@ -72,3 +72,34 @@ def test_matcher_vouches_only_with_a_free_phone_at_the_detections_range() -> Non
         m.update(k / 10, [7], near[:1], None, _frame(k / 10))
     assert m.assignment == {7: "p"}
     assert m.birth_support(near, _frame(4.0)) is None
+
+
+class GivePhone(Vouch):
+    """Gives phone 'p' to every track; vouches for nothing."""
+
+    def __init__(self) -> None:
+        super().__init__(lambda lay: np.zeros(len(lay), bool))
+
+    def on_frame(self, snapshot, phones):  # noqa: ANN001, ANN201
+        changes = {int(t): "p" for t, had in zip(snapshot.ids, snapshot.phone_ids) if not had}
+        return changes or None
+
+
+def test_a_lost_phone_holder_re_finds_a_low_scored_detection_even_with_one_box() -> None:
+    def run(on: bool) -> list[int]:
+        cfg = TrackerConfig(low_stage_phone_lost=on)
+        tr = Tracker(cfg, image_size=(1280, 720), frame_rate=10.0, identity_hook=GivePhone())
+        seen = []
+        for k in range(30):
+            x = 600.0 + k
+            if 10 <= k < 14:  # hidden: the track goes lost
+                det = Detections(np.zeros((0, 4)), np.zeros(0))
+            else:  # reappears partly visible: low score (one box: the small path)
+                det = Detections(np.array([[x, 300.0, x + 40.0, 400.0]]),
+                                 np.array([0.95 if k < 10 else 0.3]))  # fmt: skip
+            out = tr.update(det, _frame(k / 10), k / 10)
+            seen.append(int((out.states == State.OBSERVED).sum()) if len(out) else 0)
+        return seen
+
+    assert sum(run(True)[14:]) == 16  # observed again from the first low-scored box
+    assert sum(run(False)[14:]) == 0  # ByteTrack: a lost track takes high scores only

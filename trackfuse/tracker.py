@@ -824,7 +824,14 @@ class Tracker:
             and (cfg.phone_cost_weight > 0 or cfg.phone_cost_lost_weight > 0)
         ):
             pen = self._phone_penalty(tab[:, _OBS_BOX:], det_depth, phones)
-        small = n and n_det and pen is None and n * n_det <= _SMALL_PAIRS
+        small = (
+            n
+            and n_det
+            and pen is None
+            and n * n_det <= _SMALL_PAIRS
+            # the plain-float path has no phone-holder low-score stage
+            and not (cfg.low_stage_phone_lost and self._phone_of)
+        )
         if not small:
             matched = np.empty(n, np.int64)  # index of the matched usable detection, -1: none
             matched.fill(-1)
