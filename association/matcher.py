@@ -658,16 +658,8 @@ class PhoneMatcher:
             reading = self._ftm_reading(pid, phones, col, float(snapshot.t))
             if reading is None:
                 continue
-            r_ftm, std, age = reading
-            var = (
-                max(std, 0.3) ** 2
-                + (0.05 * np.nan_to_num(r_cam, nan=0.0)) ** 2
-                + 0.3**2
-                + (1.4 * age) ** 2
-            )  # (N,)
-            d = r_ftm - r_cam
+            z = self._range_z(reading, r_cam)
             with np.errstate(invalid="ignore"):
-                z = np.abs(d) / np.sqrt(np.where(d > 0, var + self.config.nlos_excess_m**2, var))
                 out[i] = np.log1p(np.maximum(z - 1.0, 0.0) ** 2) / norm
         return out
 
@@ -707,14 +699,25 @@ class PhoneMatcher:
             if reading is None:
                 continue
             any_free = True
-            r_ftm, std, age = reading
-            var = max(std, 0.3) ** 2 + (0.05 * np.where(ok, r_cam, 0.0)) ** 2 + 0.3**2
-            var = var + (1.4 * age) ** 2
-            d = r_ftm - np.where(ok, r_cam, np.nan)
             with np.errstate(invalid="ignore"):
-                z = np.abs(d) / np.sqrt(np.where(d > 0, var + self.config.nlos_excess_m**2, var))
-            out |= ok & (z <= k)
+                out |= ok & (self._range_z(reading, np.where(ok, r_cam, np.nan)) <= k)
         return out if any_free else None
+
+    def _range_z(self, reading: tuple[float, float, float], r_cam: F64) -> F64:
+        """|r_ftm - r_cam| / sigma for one phone reading (range m, std m, age s) against
+        camera ranges (N,) m (NaN: none -> NaN), with sigma^2 = max(std, 0.3)^2 +
+        (0.05 r_cam)^2 + 0.3^2 + (1.4 m/s * age)^2, plus nlos_excess_m^2 when the FTM range
+        is the longer (a blocked line of sight only lengthens it)."""
+        r_ftm, std, age = reading
+        var = (
+            max(std, 0.3) ** 2
+            + (0.05 * np.nan_to_num(r_cam, nan=0.0)) ** 2
+            + 0.3**2
+            + (1.4 * age) ** 2
+        )  # (N,)
+        d = r_ftm - r_cam
+        with np.errstate(invalid="ignore"):
+            return np.abs(d) / np.sqrt(np.where(d > 0, var + self.config.nlos_excess_m**2, var))
 
     def _ftm_reading(
         self, pid: str, phones: PhoneFrame | None, col: dict[str, int], t: float

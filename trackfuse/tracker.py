@@ -867,13 +867,7 @@ class Tracker:
                 rows = (status == _TRACKED) & (matched < 0)
                 if cfg.low_stage_phone_lost and self._phone_of:
                     # lost tracks that hold a phone may re-find a partly visible person
-                    rows |= (
-                        (status == _LOST)
-                        & (matched < 0)
-                        & np.fromiter(
-                            (int(i) in self._phone_of for i in self._ids.tolist()), bool, n
-                        )
-                    )
+                    rows |= (status == _LOST) & (matched < 0) & self._had_phone()
                 if np.count_nonzero(rows):
                     cost = 1.0 - iou
                     if pen is not None:
@@ -1031,6 +1025,11 @@ class Tracker:
         for name in _ARRAYS:
             setattr(self, name, np.concatenate([getattr(self, name), new[name]]))
 
+    def _had_phone(self) -> NDArray[np.bool_]:
+        """(n,) True for the active tracks whose id has held a phone."""
+        return np.fromiter((int(i) in self._phone_of for i in self._ids.tolist()), bool,
+                           len(self._ids))  # fmt: skip
+
     def _phone_births(
         self, born: I64, free: NDArray[np.bool_], tab: F64, det_depth: F64,
         phones: PhoneFrame | None,
@@ -1106,10 +1105,7 @@ class Tracker:
             return np.zeros(len(self._ids), bool)
         holds = self._phone != ""
         if not holds.all():
-            had = np.fromiter(
-                (int(i) in self._phone_of for i in self._ids.tolist()), bool, len(self._ids)
-            )
-            holds |= had
+            holds |= self._had_phone()
         return holds & (self._obs[:, _OBS_T] >= t - cfg.track_buffer_phone_s)
 
     def _update_depth(self, rows: I64, depth: F64, t: float) -> None:

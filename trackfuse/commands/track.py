@@ -38,6 +38,9 @@ from trackfuse.detectors.files import base_file_detector, normalize_scores
 
 __all__ = ["TrackRun", "register", "track_sequence"]
 
+#: fillers that need no checkpoint (trackfuse.infillers.make_infiller)
+CLASSIC_FILLERS = ("none", "linear", "kalman", "pdr")
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
@@ -152,7 +155,7 @@ def track_sequence(
     has_phones = seq.imu is not None or seq.wifi is not None
     if infill == "auto":
         infill = "pdr" if phones and has_phones else "linear"
-    if (phones and has_phones) or infill not in ("none", "linear", "kalman", "pdr"):
+    if (phones and has_phones) or infill not in CLASSIC_FILLERS:
         seq.close()
         return _pipeline_run(
             seq_path, out_dir, detector=detector, depth=depth, infill=infill,
@@ -211,7 +214,7 @@ def _pipeline_run(
         cfg = dataclasses.replace(TrackerConfig(), track_buffer_s=track_buffer_s)
     infill = str(kw.pop("infill"))
     checkpoint = None
-    if infill not in ("none", "linear", "kalman", "pdr", "ltrajdiff"):
+    if infill not in (*CLASSIC_FILLERS, "ltrajdiff"):
         checkpoint, infill = infill, "ltrajdiff"
         if not Path(checkpoint).is_file():
             raise FileNotFoundError(f"--infill {checkpoint}: no such checkpoint file")
