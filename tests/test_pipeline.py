@@ -379,7 +379,9 @@ class SamePhone(OnePhone):
 
 
 def _stitch_run(stitch: bool, hook) -> list:  # noqa: ANN001
-    pipe = _pipe(0, LinearInfiller(max_gap_s=5.0), hook, stitch_by_phone=stitch)
+    pipe = _pipe(
+        0, LinearInfiller(max_gap_s=5.0), hook, stitch_by_phone=stitch, stitch_by_motion=False
+    )
     # 4.5 s: longer than the tracker's buffer, also a phone holder's 4 s -> a new id after
     hidden = set(range(11, 56))
     for k in range(1, 71):

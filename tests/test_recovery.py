@@ -125,9 +125,9 @@ def test_recovery_command_writes_its_tables(tmp_path: Path) -> None:
     assert rc == 0
     res = json.loads((tmp_path / "r" / "recovery.json").read_text())
     rows = res["sim campus"]
-    assert [r["name"] for r in rows][:5] == [
-        "camera-only", "camera + linear", "camera + kalman", "camera + phones",
-        "camera + phones + PDR",
+    assert [r["name"] for r in rows][:6] == [
+        "camera-only", "camera + linear", "camera + kalman", "camera + linear + motion stitching",
+        "camera + phones", "camera + phones + PDR",
     ]  # fmt: skip
     md = (tmp_path / "r" / "recovery.md").read_text()
     assert "Targets (campus)" in md and (tmp_path / "r" / "recovery.png").is_file()

@@ -59,6 +59,7 @@ from numpy.typing import NDArray
 from trackfuse import boxes as bx
 from trackfuse.channels import PHONE_CHANNELS
 from trackfuse.infill import InfillBatch, Infiller, InfillResult
+from trackfuse.stitch import MotionStitchConfig
 from trackfuse.types import Detections, PhoneFrame, Source, State, Track
 
 __all__ = [
@@ -122,6 +123,16 @@ class PipelineConfig:
             ends is still a straight line: wrong boxes in long gaps count as false positives).
         stitch_max_gap_s: longest gap (seconds) stitching bridges (the filler fills only what
             its own max_gap_s allows; a longer gap joins the ids and stays empty).
+        stitch_by_motion: offline (`finish`, after the phone stitching), join fragments of
+            one person by motion alone (`trackfuse.stitch.motion_links`: the next track
+            starts where the first, continued at its speed, would be; one assignment over all
+            ends and starts; never two different phones), and fill the gaps between them
+            (tracks without a phone only up to `motion_stitch.fill_max_gap_s`). Off: the
+            ByteTrack-style output, one id per tracker track. Measured (camera + phones +
+            PDR, off -> on): nine simulated campus test scenes IDSW 112 -> 97, HOTA 0.601 ->
+            0.610; MOT17-derived (7 real sequences) HOTA 0.474 -> 0.499, IDSW 643 -> 638;
+            camera-only campus IDSW 170 -> 137 (README).
+        motion_stitch: the gates of motion stitching (`trackfuse.stitch.MotionStitchConfig`).
         detector_errors: "skip" (a detector exception on one frame gives an empty frame and a
             warning; `Pipeline.detector_failures` counts them) or "raise".
     """
@@ -136,6 +147,8 @@ class PipelineConfig:
     stitch_by_phone: bool = True
     offline_phones: bool = True
     stitch_max_gap_s: float = _bounded(30.0, 0.0, 3600.0)
+    stitch_by_motion: bool = True
+    motion_stitch: MotionStitchConfig = field(default_factory=MotionStitchConfig)
     detector_errors: str = "skip"
 
     def __post_init__(self) -> None:
@@ -436,6 +449,7 @@ class Pipeline:
         self.frame = 0
         self.detector_failures = 0
         self.fill_calls = 0  # batched infiller calls (one per frame at most)
+        self.motion_links = 0  # fragments joined by `_stitch_motion` (finish)
         self._pending: deque[_FrameRec] = deque()
         self._hist: dict[int, _History] = {}
         self._phone_ring: deque[tuple[int, PhoneFrame | None]] = deque(
@@ -582,6 +596,8 @@ class Pipeline:
             out = self._offline_phones(out)
         if self.config.stitch_by_phone:
             out = self._stitch(out)
+        if self.config.stitch_by_motion:
+            out = self._stitch_motion(out)
         return out
 
     def _offline_phones(self, tracks: list[Track]) -> list[Track]:
@@ -638,6 +654,51 @@ class Pipeline:
         if self.infiller is not None:
             todo = [t for t in out if t.track_id in joined]
             done = {t.track_id: t for t in self._fill_holes(todo, times)}
+            out = [done.get(t.track_id, t) for t in out]
+        return out
+
+    def _stitch_motion(self, tracks: list[Track]) -> list[Track]:
+        """Join fragments of one person by their motion (`trackfuse.stitch`); fill the gaps
+        in one batched call."""
+        from trackfuse.stitch import chains, motion_links, observed_span
+
+        times = np.asarray(self._times, np.float64)
+        links = motion_links(tracks, times, self.config.motion_stitch)
+        if not links:
+            return tracks
+        result: dict[int, Track] = {}
+        gone: set[int] = set()
+        unfilled: dict[int, list[tuple[int, int]]] = {}  # id -> gaps (last, first) too long
+        fill_max = self.config.motion_stitch.fill_max_gap_s
+        for chain in chains(links, len(tracks)):
+            head = tracks[chain[0]]
+            for k in chain[1:]:
+                nxt = tracks[k]
+                first = observed_span(nxt)[0]
+                keep = nxt.frames >= first
+                nxt = dataclasses.replace(
+                    nxt,
+                    frames=nxt.frames[keep],
+                    layouts=nxt.layouts[keep],
+                    scores=nxt.scores[keep],
+                    state=nxt.state[keep],
+                    source=nxt.source[keep],
+                    spread=None if nxt.spread is None else nxt.spread[keep],
+                )
+                last = observed_span(head)[1]
+                if times[first - 1] - times[last - 1] > fill_max and not (
+                    head.phone_id or nxt.phone_id
+                ):
+                    unfilled.setdefault(head.track_id, []).append((last, first))
+                head = _concat_tracks(head, nxt, last)
+                gone.add(nxt.track_id)
+            result[head.track_id] = head
+        self.motion_links += len(links)
+        out = [result.get(t.track_id, t) for t in tracks if t.track_id not in gone]
+        if self.infiller is not None:
+            done = {t.track_id: t for t in self._fill_holes(list(result.values()), times)}
+            for tid, gaps in unfilled.items():
+                done[tid] = _without_frames(done[tid], gaps)
             out = [done.get(t.track_id, t) for t in out]
         return out
 
@@ -1026,6 +1087,25 @@ def _concat_tracks(
     )
 
 
+def _without_frames(track: Track, gaps: list[tuple[int, int]]) -> Track:
+    """`track` without its frames strictly inside any (lo, hi) of `gaps`."""
+    drop = np.zeros(len(track), bool)
+    for lo, hi in gaps:
+        drop |= (track.frames > lo) & (track.frames < hi)
+    if not drop.any():
+        return track
+    keep = ~drop
+    return dataclasses.replace(
+        track,
+        frames=track.frames[keep],
+        layouts=track.layouts[keep],
+        scores=track.scores[keep],
+        state=track.state[keep],
+        source=track.source[keep],
+        spread=None if track.spread is None else track.spread[keep],
+    )
+
+
 def _is_file_detector(det: Any) -> bool:  # noqa: ANN401
     from trackfuse.detectors.files import base_file_detector
 
@@ -1047,6 +1127,7 @@ def build_pipeline(
     depth: str = "none",
     tracker_config: Any = None,  # noqa: ANN401
     score_norm: str = "auto",
+    stitch: bool = True,
 ) -> Pipeline:
     """A Pipeline for an open `Sequence`: detector spec (and `depth` spec, see
     trackfuse.detectors.factory), tracker sized to the sequence (`tracker_config`, default
@@ -1058,7 +1139,8 @@ def build_pipeline(
     raised HOTA 0.593 -> 0.601 and long-gap occluded recall 0.329 -> 0.393, 20 s gave the
     same, street / crowd / MOT17-derived were within 0.002 HOTA) bounds the gaps the filler
     fills. `score_norm` puts detection-file
-    scores on the tracker's 0-1 scale (trackfuse.detectors.files.normalize_scores)."""
+    scores on the tracker's 0-1 scale (trackfuse.detectors.files.normalize_scores). `stitch`:
+    `PipelineConfig.stitch_by_motion` (off gives the ByteTrack-style baseline)."""
     from trackfuse.association.matcher import PhoneMatcher
     from trackfuse.detectors.factory import make_detector
     from trackfuse.detectors.files import normalize_scores
@@ -1081,7 +1163,13 @@ def build_pipeline(
         infill, max_gap_s=gap, samples=samples, seed=seed, checkpoint=checkpoint,
         camera=seq.camera,
     )  # fmt: skip
-    return Pipeline(det, tracker, matcher, inf, config=PipelineConfig(lag_frames=lag_frames))
+    return Pipeline(
+        det,
+        tracker,
+        matcher,
+        inf,
+        config=PipelineConfig(lag_frames=lag_frames, stitch_by_motion=bool(stitch)),
+    )
 
 
 def track_sequence(
@@ -1099,6 +1187,7 @@ def track_sequence(
     lag_frames: int = 10,
     progress: bool = False,
     score_norm: str = "auto",
+    stitch: bool = True,
 ) -> dict[str, Any]:
     """Track one sequence folder with the full pipeline; write out_dir/tracks.txt, tracks.csv
     (and annotated.mp4 with `video`).
@@ -1109,7 +1198,8 @@ def track_sequence(
         checkpoint: LTrajDiff checkpoint for infill="ltrajdiff" (default: the shipped one).
         detector, depth: trackfuse.detectors.factory specs ("file" reads det/det.txt).
         score_norm: auto | rank | none, see trackfuse.detectors.files.normalize_scores.
-        max_gap_s, tracker_config, lag_frames: see `build_pipeline` / `PipelineConfig`.
+        max_gap_s, tracker_config, lag_frames, stitch: see `build_pipeline` /
+            `PipelineConfig`.
 
     Raises:
         FileNotFoundError: no seqinfo.ini, or the checkpoint is absent.
@@ -1126,7 +1216,7 @@ def track_sequence(
         pipe = build_pipeline(
             seq, detector=detector, infill=infill, phones=phones, checkpoint=checkpoint,
             max_gap_s=max_gap_s, depth=depth, tracker_config=tracker_config,
-            lag_frames=lag_frames, score_norm=score_norm,
+            lag_frames=lag_frames, score_norm=score_norm, stitch=stitch,
         )  # fmt: skip
         t0 = time.perf_counter()
         tracks = pipe.run(seq, progress=progress)

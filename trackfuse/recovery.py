@@ -13,7 +13,9 @@
 
 and writes DIR/recovery.md, DIR/recovery.json and DIR/recovery.png.
 
-Rows (`CONFIGS`): camera-only; + linear interpolation; + Kalman smoothing; + phones (linear);
+Rows (`CONFIGS`): camera-only; + linear interpolation; + Kalman smoothing (these three as
+ByteTrack outputs them: one id per tracker track); + linear + motion stitching
+(trackfuse.stitch, camera only); + phones (linear);
 + phones + PDR (phone dead reckoning, trackfuse.bridge);
 + phones + LTrajDiff (when the shipped checkpoint exists; other learned fillers with
 `--checkpoint NAME=PATH`). Columns: HOTA, IDF1, IDSW, occluded_recall, occluded_iou (short and
@@ -67,18 +69,22 @@ COLUMNS = (
 @dataclass(frozen=True)
 class RunConfig:
     """One row: a name, whether phones are used, the infill spec (none | linear | kalman |
-    ltrajdiff | checkpoint path) and the longest filled gap (None: the pipeline's default)."""
+    ltrajdiff | checkpoint path), the longest filled gap (None: the pipeline's default) and
+    whether fragments are joined by motion (`PipelineConfig.stitch_by_motion`; the
+    camera-only baselines run without, as ByteTrack does)."""
 
     name: str
     phones: bool
     infill: str
     max_gap_s: float | None = None
+    stitch: bool = True
 
 
 CONFIGS: tuple[RunConfig, ...] = (
-    RunConfig("camera-only", False, "none"),
-    RunConfig("camera + linear", False, "linear"),
-    RunConfig("camera + kalman", False, "kalman"),
+    RunConfig("camera-only", False, "none", stitch=False),
+    RunConfig("camera + linear", False, "linear", stitch=False),
+    RunConfig("camera + kalman", False, "kalman", stitch=False),
+    RunConfig("camera + linear + motion stitching", False, "linear"),
     RunConfig("camera + phones", True, "linear"),
     RunConfig("camera + phones + PDR", True, "pdr"),
     RunConfig("camera + phones + LTrajDiff", True, "ltrajdiff"),
@@ -208,7 +214,7 @@ def run_config(
     try:
         pipe = build_pipeline(
             seq, infill=cfg.infill, phones=cfg.phones, checkpoint=checkpoint,
-            max_gap_s=cfg.max_gap_s,
+            max_gap_s=cfg.max_gap_s, stitch=cfg.stitch,
         )  # fmt: skip
         t0 = time.perf_counter()
         tracks = pipe.run(seq)

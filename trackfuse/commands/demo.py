@@ -128,7 +128,9 @@ def compare(
     for name, phones, infill in DEMO_RUNS:
         t1 = time.perf_counter()
         try:
-            r = run_config(seq_dir, RunConfig(name, phones, infill), checkpoint=checkpoint)
+            r = run_config(
+                seq_dir, RunConfig(name, phones, infill, stitch=phones), checkpoint=checkpoint
+            )
         except FileNotFoundError as exc:
             print(
                 f"{name}: not run: {exc} (train one with `trackfuse train`, or pass --checkpoint)"

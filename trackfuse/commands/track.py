@@ -103,6 +103,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="seconds a lost track is kept (default: TrackerConfig's)",
     )
+    p.add_argument(
+        "--stitch",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="join fragments of one person across gaps longer than the track buffer by their "
+        "motion (trackfuse.stitch; never two different phones), default on; --no-stitch gives "
+        "ByteTrack's output, one id per tracker track",
+    )
     p.add_argument("--video", action="store_true", help="also write an annotated video")
     p.add_argument("--workers", type=int, default=1, help="sequences tracked in parallel")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -135,11 +143,12 @@ def track_sequence(
     video: bool = False,
     progress: bool = True,
     phones: bool = True,
+    stitch: bool = True,
 ) -> TrackRun:
     """Track one sequence folder and write out_dir/tracks.txt, tracks.csv (+ annotated.mp4).
 
-    Camera-only runs with a classic filler (none, linear, kalman) take the direct path here,
-    which also times tracker.update alone. With phones (the sequence has phone logs and
+    Camera-only runs with a classic filler (none, linear, kalman) and `stitch` off take the
+    direct path here, which also times tracker.update alone. With phones (the sequence has phone logs and
     `phones`) or a learned filler (ltrajdiff or a checkpoint path) the whole fusion pipeline
     runs (trackfuse.pipeline.track_sequence); its time per frame is the pipeline's.
     """
@@ -155,12 +164,12 @@ def track_sequence(
     has_phones = seq.imu is not None or seq.wifi is not None
     if infill == "auto":
         infill = "pdr" if phones and has_phones else "linear"
-    if (phones and has_phones) or infill not in CLASSIC_FILLERS:
+    if (phones and has_phones) or infill not in CLASSIC_FILLERS or stitch:
         seq.close()
         return _pipeline_run(
             seq_path, out_dir, detector=detector, depth=depth, infill=infill,
             max_gap_s=max_gap_s, score_norm=score_norm, track_buffer_s=track_buffer_s,
-            video=video, progress=progress, phones=phones,
+            video=video, progress=progress, phones=phones, stitch=stitch,
         )  # fmt: skip
     det = normalize_scores(
         make_detector(detector, seq, depth=None if depth == "none" else depth), score_norm, seq.path
@@ -264,6 +273,7 @@ def run_track(args: argparse.Namespace) -> int:
         "video": args.video,
         "progress": not args.no_progress and args.workers == 1,
         "phones": args.phones,
+        "stitch": args.stitch,
     }
     jobs = [(str(s), str(o), kw) for s, o in zip(seqs, outs)]
     show = not args.no_progress and len(jobs) > 1
