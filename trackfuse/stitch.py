@@ -69,11 +69,13 @@ class MotionStitchConfig:
         crowd_ratio: the link's error (box heights) must be at most this fraction of the
             distance from its end, and from its start, to the nearest other person observed in
             that frame: in a crowd a fragment's continuation must be proportionally more
-            precise. Measured on the MOT17-derived sequences (real walking, dense), links with
-            a ratio <= 0.25 were 90 % right, 0.25-0.5 44 %, 0.5-1 33 %, 1-2 26 %, > 2 2 %; with
-            1 (against 0.5 / off) HOTA there was 0.499 (0.491 / 0.475), on six simulated
-            campus val scenes 0.601 (0.603 / 0.601). Lower trusts fewer links in crowds.
-            0 turns the test off.
+            precise. Candidate links on the MOT17-derived sequences (real walking, dense) with
+            a ratio <= 0.25 were 90 % right, 0.25-0.5 44 %, 0.5-1 33 %, 1-2 26 %, > 2 2 %; on
+            MOT15 (real detections) 56 %, 71 %, 13 %, 5 %, 3 %. Whole runs, ratio 0.5 / 1 /
+            off: MOT15 FRCNN (11 sequences, camera only; without stitching HOTA 0.389, IDSW
+            364) HOTA 0.388 / 0.382 / -, IDSW 348 / 346 / -; MOT17-derived with phones
+            0.491 / 0.499 / 0.475; six simulated campus val scenes with phones 0.603 / 0.601 /
+            0.601. Lower trusts fewer links in crowds. 0 turns the test off.
         free_target: drop a link when another track, observed in the start's first frame,
             lies closer to the predicted position than the start does (the spot the end
             walks to is taken: on MOT17-derived 8 % of such links were right).
@@ -91,7 +93,7 @@ class MotionStitchConfig:
     max_log_height: float = 0.25
     log_height_per_s: float = 0.05
     fill_max_gap_s: float = 6.0
-    crowd_ratio: float = 1.0
+    crowd_ratio: float = 0.5
     free_target: bool = True
     ambiguity: float = 0.0
 
