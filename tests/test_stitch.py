@@ -164,3 +164,57 @@ def test_a_long_joined_gap_without_a_phone_keeps_the_id_and_stays_empty() -> Non
     tr = _run(hidden, stitch=True, fill_max=3.0)
     assert len(tr) == 1
     assert not np.isin(np.arange(21, 66), tr[0].frames).any()
+
+
+def test_candidate_pairs_match_a_brute_force_search() -> None:
+    from trackfuse.stitch import candidate_pairs, track_ends
+
+    rng = np.random.default_rng(0)
+    tracks = []
+    for k in range(60):
+        f0 = int(rng.integers(1, 300))
+        n = int(rng.integers(2, 40))
+        tracks.append(
+            _walk(
+                k + 1,
+                range(f0, f0 + n),
+                rng.uniform(0, 1000),
+                rng.normal(0, 40),
+                y0=rng.uniform(150, 400),
+                h=rng.uniform(60, 140),
+                phone=[None, "p1", "p2"][k % 3],
+            )  # fmt: skip
+        )
+    cfg = MotionStitchConfig()
+    e = track_ends(tracks, TIMES, cfg, start=False)
+    s = track_ends(tracks, TIMES, cfg, start=True)
+    ii, jj, cost = candidate_pairs(e, s, cfg, [t.phone_id for t in tracks])
+    got = {(int(i), int(j)): c for i, j, c in zip(ii, jj, cost)}
+    want = {}
+    for i, a in enumerate(tracks):
+        for j, b in enumerate(tracks):
+            dt = s.t[j] - e.t[i]
+            if i == j or not (e.ok[i] and s.ok[j]) or not 0 < dt <= cfg.max_gap_s:
+                continue
+            if s.frame[j] <= e.frame[i] or (a.phone_id and b.phone_id and a.phone_id != b.phone_id):
+                continue
+            if (
+                abs(np.log(s.height[j] / e.height[i]))
+                > cfg.max_log_height + cfg.log_height_per_s * dt
+            ):
+                continue
+            pred = e.pos[i] + 0.5 * (e.vel[i] + s.vel[j]) * dt
+            err = np.linalg.norm(pred - s.pos[j]) / np.sqrt(e.height[i] * s.height[j])
+            want[(i, j)] = err / (cfg.pos_sigma + cfg.vel_sigma * dt)
+    assert len(want) > 20 and set(got) == set(want)
+    np.testing.assert_allclose([got[k] for k in want], list(want.values()), rtol=1e-12)
+
+
+def test_one_good_link_beats_two_poor_ones() -> None:
+    # end a fits start y very well; a-x and b-y would be two poor links. Leaving an end or a
+    # start unlinked costs max_cost / 2, so the solver keeps the one good link.
+    from trackfuse.stitch import _assign_pairs
+
+    ii, jj = np.array([0, 0, 1]), np.array([2, 3, 3])
+    assert _assign_pairs(ii, jj, np.array([0.9, 0.1, 0.9]), 4, 0.5) == [(0, 3)]
+    assert _assign_pairs(ii, jj, np.array([0.3, 0.1, 0.3]), 4, 0.5) == [(0, 2), (1, 3)]

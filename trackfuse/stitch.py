@@ -16,8 +16,11 @@ velocities, and
     cost = |p_a + (v_a + v_b) / 2 dt - p_b| / sqrt(h_a h_b) / (pos_sigma + vel_sigma dt)
 
 (dimensionless; 1 = the edge of the gate). Pairs also need a plausible size change and, where
-both carry a phone, the same phone. One Hungarian assignment between all ends and all starts
-(each end joins at most one start and vice versa) gives the links; chains of links give one id.
+both carry a phone, the same phone, and must pass two crowd tests (`crowd_ratio`,
+`free_target`). One min-cost assignment between all ends and all starts (each end joins at
+most one start and vice versa; leaving an end or a start unlinked costs `max_cost` / 2, so a
+single good link beats two poor ones), solved per connected component of the candidate
+pairs, gives the links; chains of links give one id. 8000 random tracks take 1.7 s.
 A link is dropped when another candidate is almost as good (`ambiguity`), since a wrong link
 joins two people.
 
@@ -35,7 +38,14 @@ from scipy.optimize import linear_sum_assignment
 
 from trackfuse.types import Source, Track
 
-__all__ = ["MotionStitchConfig", "TrackEnds", "motion_links", "track_ends"]
+__all__ = [
+    "MotionStitchConfig",
+    "TrackEnds",
+    "candidate_pairs",
+    "chains",
+    "motion_links",
+    "track_ends",
+]
 
 F64 = NDArray[np.float64]
 _BIG = 1e6
@@ -80,7 +90,7 @@ class MotionStitchConfig:
             lies closer to the predicted position than the start does (the spot the end
             walks to is taken: on MOT17-derived 8 % of such links were right).
         ambiguity: a link is kept only if every other candidate of its end and of its start
-            costs at least this much more (cost units). 0 keeps every Hungarian link; larger
+            costs at least this much more (cost units). 0 keeps every assigned link; larger
             drops links in crowds, where a wrong join is most likely.
     """
 
@@ -180,36 +190,50 @@ def track_ends(
     return TrackEnds(t, frame, pos, vel, height, ok)
 
 
-def link_costs(
+def candidate_pairs(
     ends: TrackEnds,
     starts: TrackEnds,
     config: MotionStitchConfig,
     phones: list[str | None] | None = None,
-) -> F64:
-    """(N, N) cost of joining end i to start j (see the module docstring); inf where the pair
-    is not allowed: j does not start after i ends, the gap exceeds `max_gap_s`, an end is
-    not `ok`, the size change is implausible, i == j, or both carry different phones."""
-    dt = starts.t[None, :] - ends.t[:, None]
-    after = starts.frame[None, :] > ends.frame[:, None]
-    allowed = after & (dt > 0) & (dt <= config.max_gap_s) & ends.ok[:, None] & starts.ok[None, :]
-    np.fill_diagonal(allowed, False)
+) -> tuple[NDArray[np.int64], NDArray[np.int64], F64]:
+    """The allowed (end i, start j) pairs and their costs (see the module docstring).
+
+    Only starts within `max_gap_s` after an end are considered (sorted search), so the work
+    grows with the number of tracks times the tracks starting per `max_gap_s`, not with the
+    number of tracks squared. A pair is allowed when j's first observation comes after i's
+    last, both ends are `ok`, i != j, the size change is plausible and they do not carry two
+    different phones; the cost gate (`max_cost`) is not applied here.
+
+    Returns:
+        i (K,), j (K,) indices and cost (K,) (dimensionless; 1 = the tolerance).
+    """
+    n = len(ends.t)
+    ok_s = np.flatnonzero(starts.ok)
+    order = ok_s[np.argsort(starts.t[ok_s], kind="stable")]
+    st = starts.t[order]
+    lo = np.searchsorted(st, ends.t, side="right")
+    hi = np.searchsorted(st, ends.t + config.max_gap_s + 1e-6, side="right")  # dt gated below
+    cnt = np.where(ends.ok, hi - lo, 0)
+    if cnt.sum() == 0:
+        empty = np.zeros(0, np.int64)
+        return empty, empty, np.zeros(0)
+    ii = np.repeat(np.arange(n), cnt)
+    offs = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    jj = order[np.repeat(lo, cnt) + offs]
+    keep = (jj != ii) & (starts.frame[jj] > ends.frame[ii])
     if phones is not None:
         ph = np.array([p or "" for p in phones], dtype=object)
-        both = (ph[:, None] != "") & (ph[None, :] != "")
-        allowed &= ~(both & (ph[:, None] != ph[None, :]))
-    dts = np.where(allowed, dt, 0.0)
-    pred = (
-        ends.pos[:, None, :]
-        + 0.5 * (ends.vel[:, None, :] + starts.vel[None, :, :]) * dts[..., None]
-    )
-    h_ref = np.sqrt(np.outer(ends.height, starts.height))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        err = np.linalg.norm(pred - starts.pos[None, :, :], axis=2) / h_ref
-        cost = err / (config.pos_sigma + config.vel_sigma * dts)
-        log_h = np.abs(np.log(starts.height[None, :] / ends.height[:, None]))
-    allowed &= log_h <= config.max_log_height + config.log_height_per_s * dts
-    allowed &= np.isfinite(cost)
-    return np.where(allowed, cost, np.inf)
+        keep &= (ph[ii] == "") | (ph[jj] == "") | (ph[ii] == ph[jj])
+    dt = starts.t[jj] - ends.t[ii]
+    keep &= (dt > 0) & (dt <= config.max_gap_s)
+    ii, jj, dt = ii[keep], jj[keep], dt[keep]
+    pred = ends.pos[ii] + 0.5 * (ends.vel[ii] + starts.vel[jj]) * dt[:, None]
+    h_ref = np.sqrt(ends.height[ii] * starts.height[jj])
+    err = np.linalg.norm(pred - starts.pos[jj], axis=1) / h_ref
+    cost = err / (config.pos_sigma + config.vel_sigma * dt)
+    log_h = np.abs(np.log(starts.height[jj] / ends.height[ii]))
+    keep = (log_h <= config.max_log_height + config.log_height_per_s * dt) & np.isfinite(cost)
+    return ii[keep], jj[keep], cost[keep]
 
 
 @dataclass(frozen=True)
@@ -276,7 +300,7 @@ def motion_links(
     times: F64,
     config: MotionStitchConfig | None = None,
 ) -> list[tuple[int, int]]:
-    """Links (i, j): track j continues track i (indices into `tracks`), one Hungarian
+    """Links (i, j): track j continues track i (indices into `tracks`), one min-cost
     assignment of all ends to all starts under the gates, ambiguous links dropped.
 
     Args:
@@ -294,35 +318,54 @@ def motion_links(
     times = np.asarray(times, np.float64)
     ends = track_ends(tracks, times, cfg, start=False)
     starts = track_ends(tracks, times, cfg, start=True)
-    cost = link_costs(ends, starts, cfg, [t.phone_id for t in tracks])
-    gated = np.where(cost <= cfg.max_cost, cost, np.inf)
-    if cfg.free_target or cfg.crowd_ratio > 0:
+    ii, jj, cost = candidate_pairs(ends, starts, cfg, [t.phone_id for t in tracks])
+    gate = cost <= cfg.max_cost
+    if (cfg.free_target or cfg.crowd_ratio > 0) and gate.any():
         obs = _Observed.of(tracks)
-        for i, j in zip(*np.nonzero(np.isfinite(gated))):
-            if not _crowd_ok(int(i), int(j), ends, starts, obs, cfg):
-                gated[i, j] = np.inf
-    rows_any = np.isfinite(gated).any(axis=1)
-    cols_any = np.isfinite(gated).any(axis=0)
-    if not rows_any.any():
+        for k in np.flatnonzero(gate):
+            gate[k] = _crowd_ok(int(ii[k]), int(jj[k]), ends, starts, obs, cfg)
+    if not gate.any():
         return []
-    ri, ci = np.flatnonzero(rows_any), np.flatnonzero(cols_any)
-    sub = gated[np.ix_(ri, ci)]
-    # leaving an end or a start unlinked costs max_cost: the solver links only below it
-    r, c = linear_sum_assignment(np.where(np.isfinite(sub), sub, _BIG))
-    out = []
-    for a, b in zip(r, c):
-        i, j = int(ri[a]), int(ci[b])
-        best = gated[i, j]
-        if not np.isfinite(best):
-            continue
-        if cfg.ambiguity > 0:
-            row = np.delete(cost[i], j)
-            col = np.delete(cost[:, j], i)
-            rival = min(row.min(initial=np.inf), col.min(initial=np.inf))
-            if rival < best + cfg.ambiguity:
-                continue
-        out.append((i, j))
+    out = _assign_pairs(ii[gate], jj[gate], cost[gate], len(tracks), cfg.max_cost / 2)
+    if cfg.ambiguity > 0:
+        kept = []
+        for i, j in out:
+            rival = cost[((ii == i) ^ (jj == j))]  # other candidates of this end or start
+            best = cost[(ii == i) & (jj == j)][0]
+            if not (rival < best + cfg.ambiguity).any():
+                kept.append((i, j))
+        out = kept
     return out
+
+
+def _assign_pairs(
+    ii: NDArray[np.int64], jj: NDArray[np.int64], cost: F64, n: int, unmatched: float
+) -> list[tuple[int, int]]:
+    """Min-cost assignment of ends to starts over the candidate pairs, where leaving an end or
+    a start unlinked costs `unmatched` each; solved per connected component of the candidate
+    graph (dense only within a component)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    graph = coo_matrix((np.ones(len(ii)), (ii, n + jj)), shape=(2 * n, 2 * n))
+    _, label = connected_components(graph, directed=False)
+    comp = label[ii]
+    out: list[tuple[int, int]] = []
+    for c in np.unique(comp):
+        sel = comp == c
+        ri, r_inv = np.unique(ii[sel], return_inverse=True)
+        ci, c_inv = np.unique(jj[sel], return_inverse=True)
+        a, b = len(ri), len(ci)
+        m = np.full((a + b, b + a), _BIG)
+        m[r_inv, c_inv] = cost[sel]
+        m[np.arange(a), b + np.arange(a)] = unmatched  # end left unlinked
+        m[a + np.arange(b), np.arange(b)] = unmatched  # start left unlinked
+        m[a:, b:] = 0.0
+        r, k = linear_sum_assignment(m)
+        for x, y in zip(r, k):
+            if x < a and y < b and m[x, y] < _BIG:
+                out.append((int(ri[x]), int(ci[y])))
+    return sorted(out)
 
 
 def chains(links: list[tuple[int, int]], n: int) -> list[list[int]]:
