@@ -304,15 +304,16 @@ def test_relative_penalty_never_vetoes_a_tracks_only_candidate() -> None:
 def test_a_track_with_a_phone_waits_longer_for_its_person() -> None:
     """Hidden 3 s (30 frames at 10 fps), more than track_buffer_s 2 s: camera only, the
     person comes back under a new id; holding a phone, the track waits track_buffer_phone_s
-    (4 s) and is re-found under its own id. A buffer no longer than 2 s changes nothing."""
+    (4 s here; the default 2 s is off) and is re-found under its own id. A buffer no longer
+    than 2 s changes nothing."""
     hide = range(5, 35)
-    cam = _walk(None, n=40, hide=hide)
+    cam = _walk(None, n=40, hide=hide, track_buffer_phone_s=4.0)
     assert cam[-1].observed.ids.tolist() != [1]
-    with_phone = _walk(RangeHook(), n=40, hide=hide)
+    with_phone = _walk(RangeHook(), n=40, hide=hide, track_buffer_phone_s=4.0)
     assert with_phone[-1].observed.ids.tolist() == [1]
     assert with_phone[-1].phone_ids.tolist() == ["phone-A"]
     short = _walk(RangeHook(), n=40, hide=hide, track_buffer_phone_s=2.0)
     assert short[-1].observed.ids.tolist() != [1]
     # With a phone but dropped from the hidden track (the tracker remembers the phone).
-    dropped = _walk(RangeHook(drop_when_hidden=True), n=40, hide=hide)
+    dropped = _walk(RangeHook(drop_when_hidden=True), n=40, hide=hide, track_buffer_phone_s=4.0)
     assert dropped[-1].observed.ids.tolist() == [1]

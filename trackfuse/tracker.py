@@ -329,6 +329,11 @@ class TrackerConfig:
             a phone, when longer than `track_buffer_s`: the phone vouches for the person
             still being there, so the track waits longer for them to reappear. Only tracks
             with a phone (an identity hook) are affected; camera-only tracking is unchanged.
+            Default 2 s = `track_buffer_s` (off): since the offline phone and motion
+            stitching re-join people after any gap, a longer wait mostly let a drifting lost
+            track grab someone else (camera + phones + PDR, 4 s -> 2 s: six simulated campus
+            val scenes IDSW 69 -> 62, long-gap occluded recall 0.411 -> 0.468; nine test
+            scenes 99 -> 97; MOT17-derived 640 -> 624, IDF1 0.553 -> 0.559; crowd 275 -> 279).
         min_box_area: detections smaller than this (px^2; zero-area boxes always) are dropped.
         out_of_view_fraction: an unmatched track whose predicted box has less than this
             fraction of its area inside the image is out_of_view, otherwise occluded.
@@ -404,7 +409,7 @@ class TrackerConfig:
     min_hits: int = _field(3, 1, 100, "observations to confirm")
     confirm_on_first_frame: bool = True
     track_buffer_s: float = _field(2.0, 0.0, 3600.0, "lost-track lifetime, seconds")
-    track_buffer_phone_s: float = _field(4.0, 0.0, 3600.0, "lost-track lifetime with a phone")
+    track_buffer_phone_s: float = _field(2.0, 0.0, 3600.0, "lost-track lifetime with a phone")
     min_box_area: float = _field(10.0, 0.0, 1e8, "smallest detection, px^2")
     out_of_view_fraction: float = _field(0.5, 0.0, 1.0, "inside fraction below which out of view")
     lost_size_velocity: bool = False
