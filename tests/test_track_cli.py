@@ -65,6 +65,19 @@ def test_infill_none_keeps_kalman_boxes(tmp_path) -> None:
     assert (t.source[(t.frames >= 15) & (t.frames < 20)] == Source.KALMAN).all()
 
 
+def test_no_stitch_takes_the_tracker_path_and_stitch_the_pipeline(tmp_path, capsys) -> None:
+    seq = tmp_path / "walk"
+    _write_seq(seq, "walk")
+    assert track_sequence(seq, tmp_path / "a", infill="linear", progress=False).timing == "pipeline"
+    plain = track_sequence(seq, tmp_path / "b", infill="linear", stitch=False, progress=False)
+    assert plain.timing == "tracker"
+    assert main(["track", str(seq), "--out", str(tmp_path / "c"), "--no-stitch"]) == 0
+    assert "tracker" in capsys.readouterr().out
+    assert (tmp_path / "c" / "tracks.txt").read_bytes() == (
+        tmp_path / "b" / "tracks.txt"
+    ).read_bytes()
+
+
 def test_several_sequences_in_parallel_and_video(tmp_path) -> None:
     for name in ("a", "b"):
         _write_seq(tmp_path / name, f"seq-{name}")
@@ -131,7 +144,8 @@ def test_bad_input_gives_clear_errors(tmp_path, capsys) -> None:
 # Regression gate on real data: HOTA / IDF1 of the default settings with the sequences'
 # public detections. Committed values measured with this code; a drop of more than 0.5 points
 # fails (an improvement passes and should be committed).
-GATE = {"TUD-Campus": (0.2740, 0.3714), "PETS09-S2L1": (0.4276, 0.5948)}
+# (PETS09-S2L1 without motion stitching, `stitch=False`: 0.4276 / 0.5948.)
+GATE = {"TUD-Campus": (0.2740, 0.3714), "PETS09-S2L1": (0.4552, 0.6577)}
 
 
 @pytest.mark.parametrize("name", sorted(GATE))
