@@ -9,7 +9,8 @@ Layout of the file (torch.save of a dict of plain types and tensors, loaded weig
 
 Config fields added after the format was fixed are read with their legacy values when a file
 lacks them (`config_dict`): an LTrajDiff / MID checkpoint without `residual` loads as
-residual=False, the model it was trained as. Written atomically (temporary file + rename).
+residual=False, the model it was trained as; one without `base_kind` as "internal" (its own
+linear / velocity base, not the PDR fill). Written atomically (temporary file + rename).
 Loading a file of another format or version, or one whose weights do not fit the config,
 raises ValueError naming the file and the mismatch.
 """

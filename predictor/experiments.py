@@ -10,9 +10,12 @@ evaluation as DIR/results/<key>.json, so an interrupted protocol continues where
 Tables (metrics on the hidden frames of the test windows; the seen frames are returned as
 given, so all-frame numbers add nothing):
 1. random obstruction (RMS masks, r ~ U(0,1), fixed seed, the same masks for every model):
-   every baseline and LTrajDiff, mean +- std over the training seeds;
+   every baseline and LTrajDiff, mean +- std over the training seeds; the references linear,
+   Kalman and, where the test windows have cameras, PDR (phone dead reckoning,
+   trackfuse.bridge, with each scene's camera);
 2. extremely short input: 10 of 50 and 1 of 50 frames seen (random positions, fixed seed);
-3. module ablation (w/o RMS, MFM, TAM, LEM, and w/o residual: diffusion over x_0 itself);
+3. module ablation (w/o RMS, MFM, TAM, LEM, and w/o residual: diffusion over x_0 itself;
+   w/o PDR base: the residual over the internal base; w/o size scale);
 4. modality ablation (w/o mobile, w/o visual);
 5. sampler: DDPM with every training step against DDIM with 5/10/20/50 steps: accuracy and
    milliseconds per batch of 32 windows on this machine; and the time to fill all hidden
@@ -47,6 +50,7 @@ from trackfuse.predictor.windows import WindowConfig, Windows, load_windows, syn
 TABLE1_MODELS = (
     "linear",
     "kalman",
+    "pdr",  # only where the test windows have cameras (`has_cameras`)
     "lstm",
     "xtranslator",
     "transformer",
@@ -55,7 +59,7 @@ TABLE1_MODELS = (
     "hivt",
     "ltrajdiff",
 )
-TABLE2_MODELS = ("linear", "kalman", "unet", "transformer", "hivt", "mid", "ltrajdiff")
+TABLE2_MODELS = ("linear", "kalman", "pdr", "unet", "transformer", "hivt", "mid", "ltrajdiff")
 ABLATIONS = {
     "w/o RMS": {"use_rms": False},
     "w/o MFM": {"use_mfm": False},
@@ -64,6 +68,11 @@ ABLATIONS = {
     # not in the paper: the diffusion over x_0 itself instead of the residual to the
     # interpolated / extrapolated base (the formulation of checkpoints before `residual`)
     "w/o residual": {"residual": False},
+    # not in the paper: the residual over the model's own linear / velocity base instead of
+    # the phone-dead-reckoning fill (base_kind "pdr", where the windows have cameras), and
+    # without the box-size scaling of the residual (size_scale_px)
+    "w/o PDR base": {"base_kind": "internal"},
+    "w/o size scale": {"size_scale_px": 0.0},
 }
 
 
@@ -87,11 +96,53 @@ def _linear() -> Infiller:
     return LinearInfiller(max_gap_s=1e6, extrapolate=True, max_extrapolate_s=1e6)
 
 
+class WithCameras(Infiller):
+    """`inner` with fixed per-window cameras bound (for timing and plots of fillers that take
+    them, `fill_with_cameras`; others are called as they are)."""
+
+    def __init__(self, inner: Infiller, cameras: list) -> None:
+        self.inner, self.cameras = inner, list(cameras)
+        self.name = getattr(inner, "name", "filler")
+
+    def fill(self, batch: InfillBatch) -> InfillResult:
+        if hasattr(self.inner, "fill_with_cameras"):
+            return self.inner.fill_with_cameras(batch, self.cameras)
+        return self.inner.fill(batch)
+
+
+class PdrReference(Infiller):
+    """The phone-dead-reckoning filler alone (trackfuse.bridge.PhoneBridgeInfiller, default
+    settings), one per scene camera (`fill_with_cameras`; plain `fill` has no camera and so
+    fills linearly); the frames it leaves NaN (past its 3 s extrapolation) come from `_linear`."""
+
+    name = "pdr"
+
+    def fill(self, batch: InfillBatch) -> InfillResult:
+        return self.fill_with_cameras(batch, [None] * batch.shape[0])
+
+    def fill_with_cameras(self, batch: InfillBatch, cameras: list) -> InfillResult:
+        from trackfuse.bridge import PhoneBridgeInfiller
+
+        out = np.full(batch.layouts.shape, np.nan)
+        groups: dict[int, tuple[object, list[int]]] = {}
+        for i, cam in enumerate(cameras):
+            groups.setdefault(id(cam), (cam, []))[1].append(i)
+        for cam, rows in groups.values():
+            idx = np.asarray(rows)
+            sub = InfillBatch(batch.layouts[idx], batch.mask[idx], batch.times[idx],
+                              batch.valid[idx], None if batch.phone is None else batch.phone[idx],
+                              batch.image_size)  # fmt: skip
+            out[idx] = WithFallback(PhoneBridgeInfiller(camera=cam), _linear()).fill(sub).layouts
+        return InfillResult(out)
+
+
 # training-free references (trackfuse.infillers), with no gap or extrapolation limit; depth
-# where they leave it NaN (no seen depth on one side) and Kalman's ends come from `_linear`
+# where they leave it NaN (no seen depth on one side) and Kalman's ends come from `_linear`;
+# "pdr" needs each window's camera (`evaluate` passes Windows.cameras)
 REFERENCE = {
     "linear": lambda: WithFallback(_linear(), _linear()),
     "kalman": lambda: WithFallback(KalmanInfiller(max_gap_s=1e6), _linear()),
+    "pdr": lambda: PdrReference(),
 }
 MODALITIES = {"w/o mobile": {"use_mobile": False}, "w/o visual": {"use_visual": False}}
 
@@ -130,11 +181,15 @@ def fixed_masks(n: int, length: int, kind: str, seed: int = 2023) -> np.ndarray:
 
 
 def evaluate(infiller: Infiller, windows: Windows, mask: np.ndarray) -> dict:
-    """Metrics of `infiller` on the hidden frames of `windows` under `mask` (n, T)."""
+    """Metrics of `infiller` on the hidden frames of `windows` under `mask` (n, T); a filler
+    with `fill_with_cameras` (PredictorInfiller, PdrReference) gets each window's camera."""
     batch = InfillBatch(windows.layouts, mask, windows.times, np.ones_like(mask), windows.phone,
                         image_size=tuple(windows.image_size[0]) if len(windows) else None)  # fmt: skip
     t0 = time.perf_counter()
-    pred = infiller.fill(batch).layouts
+    if hasattr(infiller, "fill_with_cameras"):  # each window with its scene's camera
+        pred = infiller.fill_with_cameras(batch, windows.row_cameras()).layouts
+    else:
+        pred = infiller.fill(batch).layouts
     seconds = time.perf_counter() - t0
     hidden = ~mask
     ok = hidden & np.isfinite(pred).all(axis=2)
@@ -248,9 +303,10 @@ def run_protocol(out: Path, protocol: Protocol, train_w: Windows, val_w: Windows
                                "iou_d": "unclamped; iou_d_clamped: both factors floored at 0.1"},
                      "windows": {"train": len(train_w), "val": len(val_w), "test": len(test_w)},
                      "protocol": protocol.__dict__}  # fmt: skip
-    # Table 1 and 2
+    # Table 1 and 2 (the PDR reference only where the test windows have cameras)
+    skip = set() if has_cameras(test_w) else {"pdr"}
     t1: dict = {}
-    for name in TABLE1_MODELS:
+    for name in (n for n in TABLE1_MODELS if n not in skip):
         seeds = 1 if name in REFERENCE else protocol.seeds
         rows = [r.eval_model(name, "full", {}, s, masks) for s in range(seeds)]
         t1[name] = rows
@@ -258,7 +314,8 @@ def run_protocol(out: Path, protocol: Protocol, train_w: Windows, val_w: Windows
                              ("mse_t", "iou_d", "iou_d_clamped", "depth_rmse_m")} | {"seeds": len(rows)}
                          for n, rows in t1.items()}  # fmt: skip
     summary["table2"] = {n: {mk: {k: t1[n][0][mk][k] for k in ("mse_t", "iou_d", "iou_d_clamped")}
-                             for mk in ("10_of_50", "1_of_50")} for n in TABLE2_MODELS}  # fmt: skip
+                             for mk in ("10_of_50", "1_of_50")} for n in TABLE2_MODELS
+                         if n not in skip}  # fmt: skip
     # Table 3 and 4 (seed 0)
     rand = {"random": masks["random"], "1_of_50": masks["1_of_50"]}
     full = t1["ltrajdiff"][0]
@@ -279,6 +336,11 @@ def run_protocol(out: Path, protocol: Protocol, train_w: Windows, val_w: Windows
     return summary
 
 
+def has_cameras(windows: Windows) -> bool:
+    """True when some window's scene has a camera with a height (what PDR needs)."""
+    return any(getattr(c, "height_m", None) is not None for c in windows.cameras)
+
+
 def _time_fill(filler: Infiller, batch: InfillBatch, repeats: int = 3) -> float:
     filler.fill(batch)  # warm-up
     best = float("inf")
@@ -297,6 +359,7 @@ def sampler_table(r: Runner, mask: np.ndarray) -> dict:
     m = mask[:n]
     b32 = np.arange(min(32, n))
     batch32 = InfillBatch(w.layouts[b32], m[b32], w.times[b32], np.ones_like(m[b32]), w.phone[b32])
+    cams32 = [w.row_cameras()[i] for i in b32]
     rows = {}
     k = ckpt.config.diffusion_steps
     for label, kw in [(f"DDPM {k}", {"sampler": "ddpm"})] + [
@@ -306,7 +369,8 @@ def sampler_table(r: Runner, mask: np.ndarray) -> dict:
         def run(kw=kw):  # noqa: ANN001, ANN202
             filler = PredictorInfiller(ckpt, samples=1, threads=r.threads, **kw)
             res = evaluate(filler, w, m)
-            res["ms_per_32"] = _time_fill(filler, batch32, repeats=1 if "sampler" in kw else 3)
+            res["ms_per_32"] = _time_fill(WithCameras(filler, cams32), batch32,
+                                          repeats=1 if "sampler" in kw else 3)  # fmt: skip
             return res
 
         rows[label] = r.result(f"sampler-{label.replace(' ', '')}-n{n}", run)
@@ -321,7 +385,8 @@ def fill_speed(r: Runner) -> dict:
     w = r.test_w[np.arange(min(32, len(r.test_w)))]
     m = fixed_masks(len(w), w.length, "random", seed=7)
     batch = InfillBatch(w.layouts, m, w.times, np.ones_like(m), w.phone)
-    return {"tracks": len(w), "ms": _time_fill(filler, batch, repeats=5), "threads": r.threads,
+    timed = WithCameras(filler, w.row_cameras())
+    return {"tracks": len(w), "ms": _time_fill(timed, batch, repeats=5), "threads": r.threads,
             "steps": filler.scheduler.timesteps.numel(), "samples": filler.samples}  # fmt: skip
 
 
@@ -405,7 +470,7 @@ def plot_examples(r: Runner, mask: np.ndarray, path: Path, n: int = 4) -> None:
     for name in ("transformer", "ltrajdiff"):
         p = r.model_path(name, "full", 0)
         if p.is_file():
-            preds[name] = r.infiller(name, p).fill(batch).layouts
+            preds[name] = WithCameras(r.infiller(name, p), w.row_cameras()).fill(batch).layouts
     fig, axes = plt.subplots(1, len(idx), figsize=(4 * len(idx), 4), squeeze=False)
     for i, ax in enumerate(axes[0]):
         gt = w.layouts[i]

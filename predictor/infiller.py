@@ -21,10 +21,18 @@ Behaviour at the edges (documented, tested):
   raises ValueError.
 Seen frames come back exactly as given; spread (samples > 1) is the per-frame standard
 deviation over the samples (0 on seen frames).
+
+PDR base (checkpoints with `base_kind="pdr"`): the residual base is the phone-dead-reckoning
+fill of the window (trackfuse.predictor.pdr_base), which needs the scene's camera (`camera`)
+and the phone's IMU channels; without a camera the internal base is used (a warning, once per
+filler), without a phone or with a window the filler cannot serve, per window / frame.
+`fill_with_cameras` takes one camera per window (windows of several scenes in one call).
 """
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +41,7 @@ import torch
 from trackfuse.channels import PHONE_CHANNELS
 from trackfuse.infill import InfillBatch, Infiller, InfillResult
 from trackfuse.predictor.checkpoint import Checkpoint, load_checkpoint
+from trackfuse.predictor.pdr_base import full_phone, pdr_base_raw, to_model_space
 from trackfuse.predictor.scheduler import DDIMScheduler, DDPMScheduler
 
 
@@ -42,10 +51,11 @@ class PredictorInfiller(Infiller):
     Args:
         checkpoint: a loaded Checkpoint, or a path (None: the shipped LTrajDiff weights).
         sampler: "ddim" or "ddpm" (diffusion models only).
-        steps: DDIM steps. Default 5: with the shipped (residual, y_0-predicting) checkpoint
-            fewer steps were both faster and more accurate (hidden-frame MSE-T 747 / 880 /
-            1352 px² at DDIM 5 / DDIM 10 / DDPM 1000 on the simulated test windows; README);
-            more steps add sample variance.
+        steps: DDIM steps. Default 5: with the shipped (residual over the PDR base,
+            y_0-predicting) checkpoint fewer steps were both faster and more accurate
+            (hidden-frame MSE-T 716 / 818 / 1304 px² at DDIM 5 / DDIM 10 / DDPM 1000 from
+            noise, 692 / 704 from x_T = 0 at DDIM 5 / 10, on the simulated test windows,
+            random masks; README); more steps add sample variance.
         samples: samples per window; > 1 gives their mean and the per-frame spread.
         eta: DDIM noise (0: deterministic).
         write_back: write the seen frames back after every reverse step (inpainting).
@@ -53,6 +63,17 @@ class PredictorInfiller(Infiller):
         batch_size: windows per forward pass (times `samples`).
         threads: torch threads while filling (default 1: small batches gain nothing from more,
             and oversubscribed cores make them slower; 0 leaves torch's setting).
+        camera: the scene's `trackfuse.datasets.CameraModel` (camera.json, with height_m and
+            pitch_deg), for checkpoints whose residual base is the PDR fill (`base_kind`
+            "pdr"); None: such a checkpoint uses its internal base (and warns once). Ignored
+            by other checkpoints.
+        x_T: start of the reverse process, "noise" (sampling) or "zero" (x_T = 0 and no
+            write-back noise: deterministic with DDIM eta 0, an approximation of the
+            conditional mean, which is what MSE rewards; `sample_loop`); "auto" (default):
+            "zero" for one sample, "noise" for several (whose mean and spread need the
+            noise). Measured with the shipped checkpoint on the simulated val windows
+            (random masks, DDIM 5): MSE-T 373 px² / IoU-D 0.918 from zero against 490 /
+            0.910 from noise (the mean of 4 noise samples: 373 / 0.915).
     """
 
     def __init__(
@@ -68,6 +89,8 @@ class PredictorInfiller(Infiller):
         batch_size: int = 256,
         device: str = "cpu",
         threads: int = 1,
+        camera: object | None = None,
+        x_T: str = "auto",
     ) -> None:
         ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
         if samples < 1:
@@ -82,6 +105,14 @@ class PredictorInfiller(Infiller):
         self.name = ckpt.name
         self.samples, self.seed, self.batch_size, self.threads = samples, seed, batch_size, threads
         self.write_back = write_back
+        if x_T not in ("auto", "noise", "zero"):
+            raise ValueError(f"x_T must be 'auto', 'noise' or 'zero', got {x_T!r}")
+        if x_T == "auto":
+            x_T = "zero" if samples == 1 else "noise"
+        self.camera, self.x_T = camera, x_T
+        self.pdr_base = bool(getattr(self.model, "pdr_base", False))
+        self._warned_camera = False
+        self._cameras: Sequence | None = None  # per window, set by fill_with_cameras
         self.diffusion = getattr(self.model, "kind", "") == "diffusion"
         if self.diffusion:
             k = self.cfg.diffusion_steps
@@ -185,6 +216,45 @@ class PredictorInfiller(Infiller):
         return InfillResult(out, spread)
 
     # ------------------------------------------------------------------------- filling
+    def fill_with_cameras(self, batch: InfillBatch, cameras: Sequence) -> InfillResult:
+        """`fill` with one camera per window (None: none), e.g. windows of several scenes."""
+        if len(cameras) != batch.shape[0]:
+            raise ValueError(f"{len(cameras)} cameras for {batch.shape[0]} windows")
+        self._cameras = list(cameras)
+        try:
+            return self.fill(batch)
+        finally:
+            self._cameras = None
+
+    def _base_raw(self, batch: InfillBatch, seen: np.ndarray, t_model: int) -> np.ndarray | None:
+        """(B, T_model, 5) raw PDR base (NaN where unavailable), or None (not a PDR-base
+        checkpoint, no camera, no IMU channel)."""
+        if not (self.pdr_base and self.diffusion):
+            return None
+        cams = self._cameras if self._cameras is not None else [self.camera] * batch.shape[0]
+        if all(c is None for c in cams):
+            if not self._warned_camera:
+                warnings.warn(
+                    f"{self.name} checkpoint {self.ckpt.path}: its residual base is the PDR fill "
+                    "(base_kind 'pdr'), which needs the scene's camera; none given, so the "
+                    "internal (linear / velocity) base is used",
+                    stacklevel=4,
+                )
+                self._warned_camera = True
+            return None
+        if batch.phone is None:
+            return None
+        if batch.phone.shape[2] == len(PHONE_CHANNELS):
+            phone = batch.phone
+        else:
+            phone = full_phone(self._phone(batch, batch.shape[1]), self.norm.channels)
+            if phone is None:
+                return None
+        raw = pdr_base_raw(batch.layouts, seen, batch.times, phone, cams, valid=batch.valid,
+                           image_size=batch.image_size)  # fmt: skip
+        return np.pad(raw, ((0, 0), (0, t_model - batch.shape[1]), (0, 0)),
+                      constant_values=np.nan)  # fmt: skip
+
     @torch.inference_mode()
     def fill(self, batch: InfillBatch) -> InfillResult:
         b, t = batch.shape
@@ -202,6 +272,7 @@ class PredictorInfiller(Infiller):
         lay = np.pad(lay, (*pad, (0, 0)))
         seen_m = np.pad(seen, pad)
         phone = self._phone(batch, t_model)
+        base = self._base_raw(batch, seen, t_model)
         mean = np.full((b, t_model, 5), np.nan)
         spread = np.zeros((b, t_model, 5)) if (self.samples > 1 and self.diffusion) else None
         old_threads = torch.get_num_threads()
@@ -211,7 +282,8 @@ class PredictorInfiller(Infiller):
             gen = torch.Generator().manual_seed(self.seed)
             for i in range(0, b, self.batch_size):
                 sl = slice(i, min(i + self.batch_size, b))
-                m, s = self._fill_chunk(lay[sl], seen_m[sl], phone[sl], gen)
+                m, s = self._fill_chunk(lay[sl], seen_m[sl], phone[sl], gen,
+                                        None if base is None else base[sl])  # fmt: skip
                 mean[sl] = m
                 if spread is not None:
                     spread[sl] = s
@@ -234,7 +306,12 @@ class PredictorInfiller(Infiller):
         return InfillResult(mean, spread)
 
     def _fill_chunk(
-        self, lay: np.ndarray, seen: np.ndarray, phone: np.ndarray, gen: torch.Generator
+        self,
+        lay: np.ndarray,
+        seen: np.ndarray,
+        phone: np.ndarray,
+        gen: torch.Generator,
+        base_raw: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray | None]:
         dev = self.device
         lay_t = torch.as_tensor(lay, dtype=torch.float32, device=dev)
@@ -245,8 +322,11 @@ class PredictorInfiller(Infiller):
         n, t = mask.shape
         k = self.samples
         if self.diffusion:  # base + residual (or x itself), (n, k, T, 5)
+            base = None if base_raw is None else to_model_space(self.norm, base_raw, prep.anchor)
+            size = None if prep.absolute else self.model.size_factor(prep.anchor)
             y = self.model.sample(x, mask, prep.phone, self.scheduler, samples=k,
-                                  write_back=self.write_back, generator=gen)  # fmt: skip
+                                  write_back=self.write_back, generator=gen, base=base,
+                                  x_T=self.x_T, size=size)  # fmt: skip
         else:
             y = self.model.predict(x, mask, prep.phone, context=prep.context,
                                    group=torch.zeros(n, dtype=torch.long, device=dev))[:, None]  # fmt: skip

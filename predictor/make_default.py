@@ -5,8 +5,9 @@
 It simulates the training and validation corpus with trackfuse.sim (if not there yet; scenes
 already written are kept), trains LTrajDiff with `DEFAULT_OVERRIDES` on `--threads` threads
 (default 1) within the time budget (early stopping, the best epoch kept), evaluates it on the
-validation windows (DDIM 5 and 10 steps, RMS masks; linear interpolation on the same windows
-for reference), and writes the checkpoint plus a model card (predictor/weights/ltrajdiff.json:
+validation windows (DDIM 5 and 10 steps from noise and DDIM 5 from x_T = 0, RMS masks, each
+scene's camera for the PDR base; linear interpolation and PDR alone on the same windows for
+reference), and writes the checkpoint plus a model card (predictor/weights/ltrajdiff.json:
 command, data, minutes, metrics). Seeded: the same command gives the same corpus and, on the
 same machine and thread count, the same weights.
 """
@@ -27,10 +28,14 @@ from trackfuse.predictor.train import TrainConfig, train
 from trackfuse.predictor.windows import WindowConfig, load_windows
 
 #: the model config of the shipped checkpoint (everything else: LTrajDiffConfig defaults; the
-#: residual fields are spelled out although they are the defaults, so the card shows them)
+#: residual fields are spelled out although they are the defaults, so the card shows them).
+#: base_kind "pdr" + size_scale_px 80 (val windows, DDIM 5 from x_T = 0): MSE-T 373 px² /
+#: IoU-D 0.918, against 456 / 0.903 for the internal base (the previous checkpoint) and
+#: 377 / 0.885 for the PDR base without the size scaling (same 28-minute budget)
 DEFAULT_OVERRIDES: dict = {"prediction_type": "sample", "residual": True,
                            "base_extrapolation": "velocity", "base_max_offset": 2.0,
-                           "seen_loss_weight": 0.3, "residual_scale": 0.1}  # fmt: skip
+                           "seen_loss_weight": 0.3, "residual_scale": 0.1,
+                           "base_kind": "pdr", "size_scale_px": 80.0}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -84,7 +89,11 @@ def main(argv: list[str] | None = None) -> int:
     masks = fixed_masks(len(val_w), val_w.length, "random")
     metrics = {f"val_metrics_ddim{steps}_hidden_frames": evaluate(PredictorInfiller(args.out, steps=steps), val_w, masks)
                for steps in (10, 5)}  # fmt: skip
-    metrics["val_linear_hidden_frames"] = evaluate(REFERENCE["linear"](), val_w, masks)
+    metrics["val_metrics_ddim5_zero_start_hidden_frames"] = evaluate(
+        PredictorInfiller(args.out, steps=5, x_T="zero"), val_w, masks
+    )
+    for ref in ("linear", "pdr"):
+        metrics[f"val_{ref}_hidden_frames"] = evaluate(REFERENCE[ref](), val_w, masks)
     card = {
         "command": "python -m trackfuse.predictor.make_default "
         + " ".join(argv if argv is not None else sys.argv[1:]),

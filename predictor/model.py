@@ -16,6 +16,10 @@ trackfuse.predictor.normalize (layouts relative to the last seen box, z-scored p
           linear interpolation between the seen frames, the end velocity (clamped) or a
           constant beyond them; r_0 = 0 on the seen frames (written back as 0); the sample
           is base + residual_scale r. Off, or without the visual input: over x itself.
+          `base_kind="pdr"`: the base (cx, cy, h) is the phone-dead-reckoning fill of the
+          window (trackfuse.predictor.pdr_base, computed outside the network from the seen
+          boxes, the IMU and the scene camera), the internal base where that is unavailable,
+          and TAM sees the base instead of interp(x)
     loss  sum_t w_t || y0_hat_t - r_0,t ||^2 / sum_t w_t (or the paper's eps_hat - eps),
           y_k = sqrt(a_bar_k) r_0 + sqrt(1 - a_bar_k) eps, one random k per window,
           w_t = 1 on hidden frames, `seen_loss_weight` on seen ones
@@ -41,10 +45,12 @@ from trackfuse.predictor.windows import _check_bounds
 
 LAYOUT_DIM = 5
 BASE_EXTRAPOLATIONS = ("constant", "velocity")
+BASE_KINDS = ("internal", "pdr")
 #: the values of the fields added after version-1 checkpoints were first written that
 #: reproduce the behaviour of those checkpoints (a missing key loads as these)
 LEGACY_CONFIG = {"residual": False, "base_extrapolation": "constant", "base_max_offset": 1.0,
-                 "seen_loss_weight": 1.0, "residual_scale": 1.0}  # fmt: skip
+                 "seen_loss_weight": 1.0, "residual_scale": 1.0,
+                 "base_kind": "internal", "size_scale_px": 0.0}  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -87,6 +93,28 @@ class LTrajDiffConfig:
             where the visual input is on (w/o visual every frame weighs 1): the sampler
             overwrites the seen frames (and with the residual their target is exactly 0),
             so a small weight spends the capacity on the hidden frames.
+        base_kind: what the residual is relative to: "internal" (`residual_base`, built by
+            the model from the seen frames) or "pdr" (the phone-dead-reckoning fill of
+            trackfuse.bridge.PhoneBridgeInfiller for the window under the current mask,
+            computed outside the network in raw units from the seen boxes, the phone's IMU
+            and the scene's camera, and mapped into the normalised space:
+            trackfuse.predictor.pdr_base; cx, cy and h from it, w and depth from the internal
+            base, `pdr_base.PDR_COMPONENTS`). Where the PDR base is not available (no camera,
+            no phone, no IMU channel; frames it leaves NaN) the internal base is used, per
+            window / frame. Only with the residual and both inputs on: the "w/o visual" and
+            "w/o mobile" ablations have no boxes / no phone to dead-reckon and use the
+            internal base (w/o visual: none). Checkpoints without the field load as
+            "internal".
+        size_scale_px: 0 (off), or a box height in pixels: the residual of a window whose
+            last seen box is h pixels tall is scaled by k = clip(h / size_scale_px, 0.05, 1)
+            on top of `residual_scale` in cx, cy, w, h (not depth, whose errors grow with
+            the distance), i.e. the diffusion runs over (x_0 - base) / (residual_scale k)
+            there. The layouts are normalised with one pixel
+            scale for every box, so the network's output error is the same number of pixels
+            for a 5 px wide far person as for a near one, which costs the small boxes most of
+            their IoU; with k the error shrinks with the box below the reference height (the
+            median box is 87 px tall on the simulated training windows). Needs the anchor
+            height (`size_factor`); checkpoints without the field load as 0.
     """
 
     length: int = field(default=50, metadata={"bounds": (2, 1000)})
@@ -112,6 +140,8 @@ class LTrajDiffConfig:
     base_max_offset: float = field(default=2.0, metadata={"bounds": (0.0, 100.0)})
     seen_loss_weight: float = field(default=0.3, metadata={"bounds": (0.0, 1.0)})
     residual_scale: float = field(default=0.1, metadata={"bounds": (1e-3, 100.0)})
+    base_kind: str = "pdr"
+    size_scale_px: float = field(default=80.0, metadata={"bounds": (0.0, 1e5)})
 
     def __post_init__(self) -> None:
         _check_bounds(self)
@@ -130,6 +160,8 @@ class LTrajDiffConfig:
                 f"base_extrapolation must be one of {BASE_EXTRAPOLATIONS}, "
                 f"got {self.base_extrapolation!r}"
             )
+        if self.base_kind not in BASE_KINDS:
+            raise ValueError(f"base_kind must be one of {BASE_KINDS}, got {self.base_kind!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -406,21 +438,36 @@ class LTrajDiff(nn.Module):
                                              prediction_type=cfg.prediction_type)  # fmt: skip
 
     def condition_input(
-        self, x: torch.Tensor, mask: torch.Tensor, phone: torch.Tensor
+        self,
+        x: torch.Tensor,
+        mask: torch.Tensor,
+        phone: torch.Tensor,
+        base: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """The per-frame TAM input: [interp(x on seen frames) (5), m (1)] and/or s (C)."""
+        """The per-frame TAM input: [interp(x on seen frames) (5), m (1)] and/or s (C).
+
+        With the PDR base (`pdr_base`) the first five are the base itself (`base`, (B, T, 5),
+        from `base`): the residual is relative to it, so the network must see it."""
         parts = []
         if self.cfg.use_visual:
-            parts += [interpolate_masked(x, mask), mask[..., None].to(x.dtype)]
+            first = base if (base is not None and self.pdr_base) else interpolate_masked(x, mask)
+            parts += [first, mask[..., None].to(x.dtype)]
         if self.cfg.use_mobile:
             parts.append(phone)
         return torch.cat(parts, dim=-1)  # (B, T, in_dim)
 
-    def encode(self, x: torch.Tensor, mask: torch.Tensor, phone: torch.Tensor) -> torch.Tensor:
-        """x (B, T, 5) (only seen frames read), mask (B, T), phone (B, T, C) -> memory (B, S, D)."""
+    def encode(
+        self,
+        x: torch.Tensor,
+        mask: torch.Tensor,
+        phone: torch.Tensor,
+        base: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """x (B, T, 5) (only seen frames read), mask (B, T), phone (B, T, C) -> memory (B, S, D).
+        base: (B, T, 5) the residual base (`base`), TAM's input with the PDR base."""
         x = torch.where(mask[..., None], x, torch.zeros_like(x))  # hidden frames never leak
         x = torch.nan_to_num(x)
-        e = self.tam(self.condition_input(x, mask, phone))  # (B, T, D)
+        e = self.tam(self.condition_input(x, mask, phone, base))  # (B, T, D)
         if self.lem is None:
             return e
         o = self.lem(x, mask)  # (B, D)
@@ -437,13 +484,48 @@ class LTrajDiff(nn.Module):
         the visual input on; the "w/o visual" model has no seen frames to build a base)."""
         return self.cfg.residual and self.cfg.use_visual
 
-    def base(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    @property
+    def pdr_base(self) -> bool:
+        """True when the residual is relative to an external (PDR) base where one is given
+        (`base_kind` "pdr", the residual on, the phone input on)."""
+        return self.residual and self.cfg.base_kind == "pdr" and self.cfg.use_mobile
+
+    def base(
+        self, x: torch.Tensor, mask: torch.Tensor, external: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """(B, T, 5) the layouts the diffusion is relative to, from the seen frames of x only:
-        `residual_base` with the configured extrapolation, or 0 when `residual` is off."""
+        `residual_base` with the configured extrapolation, or 0 when `residual` is off.
+
+        external: (B, T, 5) normalised PDR base (trackfuse.predictor.pdr_base), NaN where it
+            is not available; used where finite when `pdr_base` is on (ignored otherwise),
+            the internal base elsewhere. The seen frames are x itself either way."""
         if not self.residual:
             return torch.zeros_like(x)
-        return residual_base(x, mask, extrapolation=self.cfg.base_extrapolation,
+        base = residual_base(x, mask, extrapolation=self.cfg.base_extrapolation,
                              max_offset=self.cfg.base_max_offset)  # fmt: skip
+        if external is None or not self.pdr_base:
+            return base
+        external = external.to(dtype=base.dtype, device=base.device)
+        base = torch.where(torch.isfinite(external), external, base)
+        return torch.where(mask[..., None], torch.nan_to_num(x), base)
+
+    def size_factor(self, anchor: torch.Tensor | None) -> torch.Tensor | None:
+        """(B,) the per-window residual factor k of `size_scale_px` from the (B, 5) raw
+        anchor (the last seen box, pixels; NaN rows -> 1), or None (off / no anchor)."""
+        if anchor is None or not (self.residual and self.cfg.size_scale_px > 0):
+            return None
+        k = (anchor[:, 3] / self.cfg.size_scale_px).clamp(0.05, 1.0)
+        return torch.nan_to_num(k, nan=1.0).to(anchor.dtype)
+
+    def _residual_scale(self, size: torch.Tensor | None, n: int) -> torch.Tensor | float:
+        """residual_scale (x k per window on cx, cy, w, h when `size` is given; depth keeps
+        1): a float or (n, 1, 5)."""
+        if not self.residual:
+            return 1.0
+        if size is None:
+            return self.cfg.residual_scale
+        k = size.reshape(n, 1, 1).expand(n, 1, 4)
+        return self.cfg.residual_scale * torch.cat([k, torch.ones_like(k[..., :1])], dim=-1)
 
     @torch.no_grad()
     def sample(
@@ -456,6 +538,9 @@ class LTrajDiff(nn.Module):
         samples: int = 1,
         write_back: bool = True,
         generator: torch.Generator | None = None,
+        base: torch.Tensor | None = None,
+        x_T: str = "noise",
+        size: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Sample whole windows in model space (eval mode).
 
@@ -465,16 +550,22 @@ class LTrajDiff(nn.Module):
             samples: k samples per window; write_back: write the seen frames back after
                 every step (inpainting; with the residual the written value is r = 0), only
                 where the visual input is on.
+            base: (n, T, 5) the external (PDR) base, normalised, NaN where unavailable (see
+                `base`); None: the internal base.
+            x_T: the start of the reverse process: "noise" (x_T ~ N(0, I)) or "zero" (x_T = 0
+                and the written-back frames not noised: with DDIM eta 0 one deterministic
+                path, an approximation of the conditional mean; `sample_loop`).
+            size: (n,) the residual factor k (`size_factor`), None: 1.
         Returns:
             (B, k, T, 5): base + residual_scale r for every sample (x itself, base = 0,
             without the residual).
         """
         n, t, d = x.shape
         x = torch.nan_to_num(torch.where(mask[..., None], x, torch.zeros_like(x)))
-        base = self.base(x, mask)  # (n, T, 5)
-        memory = self.encode(x, mask, phone).repeat_interleave(samples, dim=0)  # (n k, S, D)
+        base = self.base(x, mask, base)  # (n, T, 5)
+        memory = self.encode(x, mask, phone, base).repeat_interleave(samples, dim=0)  # (n k, S, D)
         use_wb = write_back and self.cfg.use_visual
-        s = self.cfg.residual_scale if self.residual else 1.0
+        s = self._residual_scale(size, n)  # float or (n, 1, 1)
         known = ((x - base) / s).repeat_interleave(samples, dim=0)  # exactly 0 on seen frames
         r = sample_loop(
             self.denoiser.bind(memory),  # memory K/V projected once
@@ -484,7 +575,9 @@ class LTrajDiff(nn.Module):
             mask=mask.repeat_interleave(samples, dim=0) if use_wb else None,
             generator=generator,
             device=x.device,
+            x_T=x_T,
         ).view(n, samples, t, d)
+        s = s if isinstance(s, float) else s[:, None]  # (n, 1, 1, 5) over the samples
         return base[:, None] + s * r
 
     def forward(self, *args, **kwargs) -> torch.Tensor:  # noqa: ANN002, ANN003
@@ -504,6 +597,8 @@ class LTrajDiff(nn.Module):
         context: torch.Tensor | None = None,
         group: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
+        base: torch.Tensor | None = None,
+        size: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Weighted L2 loss of the denoiser at one random step k per window (on eps, or on
         the clean sample with prediction_type "sample"). The clean sample is r_0 = x0 - base
@@ -511,7 +606,9 @@ class LTrajDiff(nn.Module):
 
         Args:
             x0: (B, T, 5) normalised layouts, every frame (the hidden ones are the targets);
-            mask: (B, T) bool seen; phone: (B, T, C) normalised.
+            mask: (B, T) bool seen; phone: (B, T, C) normalised; base: (B, T, 5) the
+            external (PDR) base, normalised, NaN where unavailable (see `base`); size: (B,)
+            the residual factor k (`size_factor`), None: 1.
         Returns:
             scalar: sum_t w_t ||out_t - target_t||^2 / (5 sum_t w_t), w_t = 1 on hidden
             frames and `seen_loss_weight` on seen ones (1, or no visual input: the mean).
@@ -520,11 +617,12 @@ class LTrajDiff(nn.Module):
         b = x0.shape[0]
         k = torch.randint(0, self.cfg.diffusion_steps, (b,), generator=generator).to(x0.device)
         eps = torch.randn(x0.shape, generator=generator).to(x0.device)
-        r0 = x0 - self.base(x0, mask)  # (B, T, 5); 0 on the seen frames with the residual
+        b0 = self.base(x0, mask, base)  # from the seen frames of x0 only (and the PDR base)
+        r0 = x0 - b0  # (B, T, 5); 0 on the seen frames with the residual
         if self.residual:
-            r0 = r0 / self.cfg.residual_scale
+            r0 = r0 / self._residual_scale(size, b)
         y = self.train_scheduler.add_noise(r0, eps, k)  # y_k = sqrt(a_bar) r0 + sqrt(1-a_bar) eps
-        out = self.denoise(y, k, self.encode(x0, mask, phone))
+        out = self.denoise(y, k, self.encode(x0, mask, phone, b0))
         target = r0 if self.cfg.prediction_type == "sample" else eps
         if self.cfg.seen_loss_weight == 1.0 or not self.cfg.use_visual:
             return F.mse_loss(out, target)

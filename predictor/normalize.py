@@ -148,6 +148,13 @@ class Normalizer:
         scale = torch.as_tensor(self.layout_scale, dtype=layouts.dtype, device=layouts.device)
         return (layouts - anchor[:, None]) / scale, anchor
 
+    def relative_to_model(self, layouts: torch.Tensor, anchor: torch.Tensor) -> torch.Tensor:
+        """(B, T, 5) pixels/metres -> normalised relative to a given (B, 5) anchor (the
+        mapping of `layouts_to_model`, e.g. for a base filled outside the model; NaN stays
+        NaN)."""
+        scale = torch.as_tensor(self.layout_scale, dtype=layouts.dtype, device=layouts.device)
+        return (layouts - anchor[:, None].to(layouts.dtype)) / scale
+
     def absolute_to_model(self, layouts: torch.Tensor) -> torch.Tensor:
         """(B, T, 5) or (B, 5) pixels/metres -> z-scored absolute layouts."""
         mean = torch.as_tensor(self.layout_mean, dtype=layouts.dtype, device=layouts.device)

@@ -196,18 +196,29 @@ def sample_loop(
     mask: torch.Tensor | None = None,
     generator: torch.Generator | None = None,
     device: torch.device | str = "cpu",
+    x_T: str = "noise",
 ) -> torch.Tensor:
-    """Run the reverse process from N(0, I).
+    """Run the reverse process from N(0, I) (or from 0: `x_T`).
 
     Args:
         denoise: (y (B, T, D), k (B,)) -> eps_hat (B, T, D) (the condition is bound inside).
         scheduler: with `set_timesteps` already called.
         known, mask: optional (B, T, D) clean values and (B, T) bool; when given, the known
             frames are written back after every step (noised to the step reached, clean at 0).
+        x_T: "noise" (x_T ~ N(0, I), the sampler) or "zero" (x_T = 0 and the written-back
+            frames noised with 0, i.e. their mean: with a deterministic scheduler, DDIM eta 0,
+            one deterministic path that approximates the conditional mean).
     Returns:
         y_0 (B, T, D).
     """
-    y = torch.randn(shape, generator=generator).to(device)
+    if x_T not in ("noise", "zero"):
+        raise ValueError(f"x_T must be 'noise' or 'zero', got {x_T!r}")
+    zero = x_T == "zero"
+    y = (
+        torch.zeros(shape, device=device)
+        if zero
+        else torch.randn(shape, generator=generator).to(device)
+    )
     write_back = known is not None and mask is not None
     for k in scheduler.timesteps.tolist():
         kk = torch.full((shape[0],), k, dtype=torch.long, device=device)
@@ -215,7 +226,11 @@ def sample_loop(
         if write_back:
             k_prev = scheduler.previous_timestep(k)
             if k_prev >= 0:
-                noise = torch.randn(shape, generator=generator).to(device)
+                noise = (
+                    torch.zeros(shape, device=device)
+                    if zero
+                    else torch.randn(shape, generator=generator).to(device)
+                )
                 y = apply_conditioning(y, scheduler.add_noise(known, noise, k_prev), mask)
             else:
                 y = apply_conditioning(y, known, mask)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import math
 import os
@@ -27,6 +28,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 import torch.distributed as dist
 import torch.nn as nn
@@ -40,6 +42,7 @@ from trackfuse.predictor.checkpoint import (
     save_checkpoint,
 )
 from trackfuse.predictor.normalize import Normalizer
+from trackfuse.predictor.pdr_base import PdrBaseSource, to_model_space
 from trackfuse.predictor.windows import (
     WindowConfig,
     Windows,
@@ -137,17 +140,48 @@ def _batches(
 
 
 def _model_inputs(
-    model: nn.Module, norm: Normalizer, data: dict, idx: torch.Tensor, mask: torch.Tensor
+    model: nn.Module,
+    norm: Normalizer,
+    data: dict,
+    idx: torch.Tensor,
+    mask: torch.Tensor,
+    base_raw: np.ndarray | None = None,
 ) -> dict:
+    """The loss inputs of windows `idx` under `mask`; `base_raw` (len(idx), T, 5) the raw
+    PDR base (pdr_base), mapped here into the model space (the "base" entry; else None)."""
     cfg = model.cfg  # type: ignore[attr-defined]
     prep = norm.prepare(data["layouts"][idx], mask, data["phone"][idx], absolute=not cfg.use_visual)
+    base = None if base_raw is None else to_model_space(norm, base_raw, prep.anchor)
+    size_factor = getattr(model, "size_factor", None)
+    size = size_factor(prep.anchor) if (size_factor is not None and not prep.absolute) else None
     return {
         "x": prep.x,
         "mask": mask,
         "phone": prep.phone,
         "context": prep.context,
         "group": data["group"][idx],
+        "base": base,
+        "size": size,
     }
+
+
+def _loss_kwargs(inp: dict) -> dict:
+    """Keyword arguments of the loss; `base` and `size` only where given (the baselines take
+    neither)."""
+    kw = {"context": inp["context"], "group": inp["group"]}
+    for key in ("base", "size"):
+        if inp[key] is not None:
+            kw[key] = inp[key]
+    return kw
+
+
+def pdr_source(model: nn.Module, windows: Windows) -> PdrBaseSource | None:
+    """The PDR base source of `windows` when `model` is relative to one (`base_kind` "pdr")
+    and some window can have it (a camera and the IMU channels); else None."""
+    if not getattr(model, "pdr_base", False):
+        return None
+    src = PdrBaseSource(windows)
+    return src if src.available else None
 
 
 @torch.no_grad()
@@ -164,14 +198,15 @@ def evaluate_loss(
     model.eval()
     device = next(model.parameters()).device
     data = _tensors(windows, device)
+    src = pdr_source(model, windows)
     gen = torch.Generator().manual_seed(seed)
     total, count = 0.0, 0
     for i in range(0, len(windows), batch_size):
         idx = torch.arange(i, min(i + batch_size, len(windows)), device=device)
         mask = model.training_mask(len(idx), gen).to(device)  # type: ignore[attr-defined]
-        inp = _model_inputs(model, norm, data, idx, mask)
-        loss = model.loss(inp["x"], inp["mask"], inp["phone"], context=inp["context"],  # type: ignore[attr-defined]
-                          group=inp["group"], generator=gen)  # fmt: skip
+        raw = None if src is None else src.raw(idx.cpu().numpy(), mask.cpu().numpy())
+        inp = _model_inputs(model, norm, data, idx, mask, raw)
+        loss = model.loss(inp["x"], inp["mask"], inp["phone"], generator=gen, **_loss_kwargs(inp))  # type: ignore[attr-defined]
         total += float(loss) * len(idx)
         count += len(idx)
     model.train(was_training)
@@ -202,7 +237,9 @@ def train(
         train_windows / val_windows: windows (the normaliser is fitted on train_windows,
             unless `normalizer` is given).
         model_overrides: config fields (e.g. {"use_lem": False}); length and phone_dim are
-            set from the data.
+            set from the data. base_kind "pdr" (the default) becomes "internal" when no
+            training window can have the PDR base (no scene camera with a height, or no IMU
+            channel), so the checkpoint says which base the model learned over.
         resume: continue from the training state stored in `out` (ValueError when the
             stored run does not match this model / data shape).
     Returns:
@@ -219,6 +256,17 @@ def train(
     overrides = {**(model_overrides or {}), "length": train_windows.length,
                  "phone_dim": len(train_windows.channels)}  # fmt: skip
     model_cfg = make_config(name, **overrides)
+    if (
+        getattr(model_cfg, "base_kind", None) == "pdr"
+        and not PdrBaseSource(train_windows).available
+    ):
+        # no training window can have the PDR base (no camera with a height, or no IMU
+        # channel): the model learns over the internal base, so it is saved as what it is
+        # (a "pdr" checkpoint would switch to a base it never saw where a camera is given)
+        model_cfg = dataclasses.replace(model_cfg, base_kind="internal")
+        if progress and rank == 0:
+            print(f"{name}: the training windows have no camera / IMU for the PDR base; "
+                  "training with base_kind 'internal'", file=sys.stderr)  # fmt: skip
     window = window or WindowConfig(length=train_windows.length, channels=train_windows.channels)
     torch.manual_seed(cfg.seed)
     model = build_model(name, model_cfg).to(device)
@@ -260,6 +308,7 @@ def train(
             model, device_ids=[device.index] if device.type == "cuda" else None
         )
     data = _tensors(train_windows, device)
+    src = pdr_source(model, train_windows)  # the PDR base (base_kind "pdr"), else None
     t_start = time.monotonic()
     stopped_early = False
     epoch = start_epoch
@@ -280,18 +329,33 @@ def train(
                 batches, desc=f"{name} epoch {epoch + 1}/{cfg.epochs}", leave=False, file=sys.stderr
             )
         total, count = 0.0, 0
-        for idx in bar:
+        # the masks and noise seeds of the whole epoch, drawn up front in the order the
+        # batches use them (the same stream as drawing them batch by batch), so that the PDR
+        # base of all the epoch's windows is computed in one call per scene (camera)
+        part = slice(rank, None, world)  # this rank's share of the global batch
+        draws = []
+        for idx in batches:
             mask_all = model.training_mask(len(idx), gen)  # same draws on every rank
-            step_gen = torch.Generator().manual_seed(
-                int(torch.randint(0, 2**62, (1,), generator=gen))
-            )
-            part = slice(rank, None, world)  # this rank's share of the global batch
-            idx_r, mask_r = idx[part].to(device), mask_all[part].to(device)
+            seed = int(torch.randint(0, 2**62, (1,), generator=gen))
+            draws.append((mask_all[part], seed))
+        bases: list = [None] * len(batches)
+        if src is not None:
+            t_base = time.monotonic()
+            flat_idx = torch.cat([idx[part] for idx in batches]).numpy()
+            flat_mask = torch.cat([m for m, _ in draws]).numpy()
+            raw = src.raw(flat_idx, flat_mask)
+            bounds = np.cumsum([0] + [len(idx[part]) for idx in batches])
+            bases = [raw[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+            base_seconds = time.monotonic() - t_base
+        for j, idx in enumerate(bar):
+            mask_p, seed = draws[j]
+            step_gen = torch.Generator().manual_seed(seed)
+            idx_r, mask_r = idx[part].to(device), mask_p.to(device)
             if len(idx_r) == 0:
                 continue
-            inp = _model_inputs(model, norm, data, idx_r, mask_r)
-            loss = net(inp["x"], inp["mask"], inp["phone"], context=inp["context"],
-                       group=inp["group"], generator=step_gen)  # fmt: skip
+            inp = _model_inputs(model, norm, data, idx_r, mask_r, bases[j])
+            loss = net(inp["x"], inp["mask"], inp["phone"], generator=step_gen,
+                       **_loss_kwargs(inp))  # fmt: skip
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if cfg.grad_clip > 0:
@@ -309,6 +373,8 @@ def train(
             bad_epochs += 1
         history.append({"epoch": epoch + 1, "train_loss": total / max(count, 1), "val_loss": val,
                         "lr": opt.param_groups[0]["lr"], "seconds": round(time.monotonic() - t_start, 2)})  # fmt: skip
+        if src is not None:
+            history[-1]["pdr_base_seconds"] = round(base_seconds, 2)
         if progress and rank == 0:
             print(f"{name} epoch {epoch + 1}: train {history[-1]['train_loss']:.4f} val {val:.4f}"
                   f"{' *' if improved else ''}", file=sys.stderr)  # fmt: skip

@@ -98,6 +98,10 @@ class Windows:
         scenes: names of the source sequences.
         channels: the phone channel names of the C columns.
         image_size: (N, 2) float64 image (width, height) pixels of each window's sequence.
+        cameras: one camera model per entry of `scenes` (the scene's camera.json, read by
+            `trackfuse.datasets.Sequence.open(...).camera`), None where the scene has none or
+            the windows were made without one; the PDR residual base of LTrajDiff
+            (`base_kind="pdr"`) needs it. Default: None for every scene.
     """
 
     layouts: F64
@@ -110,6 +114,7 @@ class Windows:
     scenes: tuple[str, ...] = ()
     channels: tuple[str, ...] = PHONE_CHANNELS
     image_size: F64 | None = None
+    cameras: tuple | None = None
 
     def __post_init__(self) -> None:
         lay = np.asarray(self.layouts, dtype=np.float64)
@@ -149,6 +154,17 @@ class Windows:
         for name in ("scene", "person", "start"):
             object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=np.int64))
         object.__setattr__(self, "image_size", size)
+        cams = (None,) * len(self.scenes) if self.cameras is None else tuple(self.cameras)
+        if len(cams) != len(self.scenes):
+            raise ValueError(
+                f"Windows.cameras must have one entry per scene ({len(self.scenes)}), got {len(cams)}"
+            )
+        object.__setattr__(self, "cameras", cams)
+
+    def row_cameras(self) -> list:
+        """(N,) the camera of each window's scene (None where unknown)."""
+        cams = self.cameras
+        return [cams[s] if 0 <= s < len(cams) else None for s in self.scene.tolist()]
 
     def __len__(self) -> int:
         return self.layouts.shape[0]
@@ -169,7 +185,7 @@ class Windows:
         return Windows(
             self.layouts[index], self.camera[index], self.phone[index], self.times[index],
             self.scene[index], self.person[index], self.start[index], self.scenes,
-            self.channels, self.image_size[index],
+            self.channels, self.image_size[index], self.cameras,
         )  # fmt: skip
 
     def select_channels(self, channels: Sequence[str]) -> Windows:
@@ -180,7 +196,7 @@ class Windows:
         cols = [self.channels.index(c) for c in channels]
         return Windows(
             self.layouts, self.camera, self.phone[:, :, cols], self.times, self.scene,
-            self.person, self.start, self.scenes, tuple(channels), self.image_size,
+            self.person, self.start, self.scenes, tuple(channels), self.image_size, self.cameras,
         )  # fmt: skip
 
     @classmethod
@@ -196,10 +212,12 @@ class Windows:
         if any(p.channels != channels for p in parts):
             raise ValueError("cannot concatenate windows with different phone channels")
         scenes: list[str] = []
+        cameras: list = []
         scene_idx = []
         for p in parts:
             offset = len(scenes)
             scenes.extend(p.scenes)
+            cameras.extend(p.cameras)
             scene_idx.append(p.scene + offset)
         t = next(iter(lengths)) if lengths else parts[0].length
         keep = [p for p in parts if len(p)] or parts[:1]
@@ -214,6 +232,7 @@ class Windows:
             tuple(scenes),
             channels,
             np.concatenate([p.image_size.reshape(-1, 2) for p in keep]),
+            tuple(cameras),
         )
 
     @classmethod
@@ -279,6 +298,7 @@ def windows_from_tracks(
     *,
     scene_name: str = "memory",
     image_size: tuple[float, float] | None = None,
+    camera: object | None = None,
 ) -> Windows:
     """Cut windows from in-memory per-person arrays.
 
@@ -287,6 +307,8 @@ def windows_from_tracks(
             "phone" (F,C) in `cfg.channels` order, "times" (F,) — frames already at the
             model's rate (consecutive frame numbers).
         cfg: window config (length, stride).
+        camera: the scene's `trackfuse.datasets.CameraModel` (None: unknown), kept in
+            `Windows.cameras`.
     """
     out = {k: [] for k in ("layouts", "camera", "phone", "times", "person", "start")}
     t = cfg.length
@@ -317,7 +339,7 @@ def windows_from_tracks(
     return Windows(
         np.stack(out["layouts"]), np.stack(out["camera"]), np.stack(out["phone"]),
         np.stack(out["times"]), np.zeros(n, np.int64), np.asarray(out["person"]),
-        np.asarray(out["start"]), (scene_name,), cfg.channels, size,
+        np.asarray(out["start"]), (scene_name,), cfg.channels, size, (camera,),
     )  # fmt: skip
 
 
@@ -387,7 +409,7 @@ def windows_from_sequence(path: str | Path, cfg: WindowConfig) -> Windows:
             }
         )
     size = (float(seq.info.im_width), float(seq.info.im_height))
-    w = windows_from_tracks(tracks, cfg, scene_name=name, image_size=size)
+    w = windows_from_tracks(tracks, cfg, scene_name=name, image_size=size, camera=seq.camera)
     if step != 1 and len(w):  # report start frames in the sequence's own numbering
         starts = w.start
         lut = {}
@@ -396,7 +418,7 @@ def windows_from_sequence(path: str | Path, cfg: WindowConfig) -> Windows:
                 lut[(tr["person"], int(a))] = int(b)
         raw = np.array([lut[(int(p), int(s))] for p, s in zip(w.person, starts)])
         w = Windows(w.layouts, w.camera, w.phone, w.times, w.scene, w.person, raw, w.scenes,
-                    w.channels, w.image_size)  # fmt: skip
+                    w.channels, w.image_size, w.cameras)  # fmt: skip
     return w
 
 

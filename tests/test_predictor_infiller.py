@@ -175,7 +175,11 @@ def test_shipped_default_checkpoint_loads_and_fills(windows) -> None:
         pytest.skip(
             f"no shipped checkpoint at {DEFAULT_WEIGHTS} (python -m trackfuse.predictor.make_default)"
         )
-    filler = load_infiller()
+    from trackfuse.datasets import CameraModel
+
+    # the camera of the synthetic people (the shipped model's residual base is the PDR fill)
+    cam = CameraModel(900.0, 900.0, 640.0, 324.0, height_m=1.45, pitch_deg=0.0)
+    filler = load_infiller(camera=cam)
     assert filler.name == "ltrajdiff" and filler.ckpt.window.length == 50
     assert DEFAULT_WEIGHTS.stat().st_size < 8 * 2**20  # a few MB
     m = _gap_mask(len(windows))
@@ -197,7 +201,8 @@ def test_residual_zero_model_fills_like_linear_interpolation(windows, extrapolat
     from trackfuse.predictor.windows import WindowConfig
 
     torch.manual_seed(0)
-    cfg = LTrajDiffConfig(**TINY, base_extrapolation=extrapolation, base_max_offset=100.0)
+    cfg = LTrajDiffConfig(**TINY, base_extrapolation=extrapolation, base_max_offset=100.0,
+                          base_kind="internal")  # fmt: skip
     model = LTrajDiff(cfg)
     torch.nn.init.zeros_(model.denoiser.fc_out.weight)
     torch.nn.init.zeros_(model.denoiser.fc_out.bias)

@@ -364,7 +364,8 @@ def load_infiller(
 
     pdr (`trackfuse.bridge.PhoneBridgeInfiller`: phone dead reckoning on the ground plane)
     needs `camera` (a `CameraModel` with height_m, e.g. the sequence's camera.json); without
-    one it fills linearly.
+    one it fills linearly. Learned checkpoints whose residual base is the PDR fill get the
+    same camera (without one they use their internal base, with a warning).
 
     Learned fillers (ltrajdiff = the shipped weights in predictor/weights/, or a checkpoint
     file) are wrapped in `SpanWindowInfiller` with a linear fallback (gaps longer than the
@@ -399,7 +400,7 @@ def load_infiller(
 
     cls = LTrajDiffInfiller if name.lower() == "ltrajdiff" else PredictorInfiller
     try:
-        inner = cls(path, samples=samples, seed=seed, threads=threads)
+        inner = cls(path, samples=samples, seed=seed, threads=threads, camera=camera)
     except (RuntimeError, EOFError, OSError, KeyError) as exc:  # torch's unpickling errors
         raise ValueError(f"{path}: not a readable predictor checkpoint ({exc})") from exc
     length = int(inner.cfg.length)
