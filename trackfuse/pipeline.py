@@ -368,8 +368,9 @@ def load_infiller(
     same camera (without one they use their internal base, with a warning).
 
     Learned fillers (ltrajdiff = the shipped weights in predictor/weights/, or a checkpoint
-    file) are wrapped in `SpanWindowInfiller` with a linear fallback (gaps longer than the
-    model's window, up to `max_gap_s`), and sample `samples` times for the spread. They run on
+    file) are wrapped in `SpanWindowInfiller` with a fallback for gaps longer than the
+    model's window, up to `max_gap_s` (pdr with a camera, else linear), and sample `samples`
+    times for the spread. They run on
     `threads` torch threads (default 1: the pipeline's batches are a few windows per frame,
     where more threads only add synchronisation; measured on 2 busy cores, one call of 2
     windows x 4 samples took 27 ms on 1 thread and 2.6-5 s on 2).
@@ -404,7 +405,14 @@ def load_infiller(
     except (RuntimeError, EOFError, OSError, KeyError) as exc:  # torch's unpickling errors
         raise ValueError(f"{path}: not a readable predictor checkpoint ({exc})") from exc
     length = int(inner.cfg.length)
-    return SpanWindowInfiller(inner, length, LinearInfiller(max_gap_s=max_gap_s))
+    # spans longer than the model's window: phone dead reckoning where there is a camera
+    # (it is linear itself without a phone), else linear
+    fallback = (
+        make_infiller("pdr", max_gap_s=max_gap_s, camera=camera)
+        if camera is not None
+        else LinearInfiller(max_gap_s=max_gap_s)
+    )
+    return SpanWindowInfiller(inner, length, fallback)
 
 
 # ----------------------------------------------------------------------------- pipeline
