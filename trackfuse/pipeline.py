@@ -685,16 +685,7 @@ class Pipeline:
             for k in chain[1:]:
                 nxt = tracks[k]
                 first = observed_span(nxt)[0]
-                keep = nxt.frames >= first
-                nxt = dataclasses.replace(
-                    nxt,
-                    frames=nxt.frames[keep],
-                    layouts=nxt.layouts[keep],
-                    scores=nxt.scores[keep],
-                    state=nxt.state[keep],
-                    source=nxt.source[keep],
-                    spread=None if nxt.spread is None else nxt.spread[keep],
-                )
+                nxt = _track_rows(nxt, nxt.frames >= first)
                 last = observed_span(head)[1]
                 if times[first - 1] - times[last - 1] > fill_max and not (
                     head.phone_id or nxt.phone_id
@@ -1097,14 +1088,8 @@ def _concat_tracks(
     )
 
 
-def _without_frames(track: Track, gaps: list[tuple[int, int]]) -> Track:
-    """`track` without its frames strictly inside any (lo, hi) of `gaps`."""
-    drop = np.zeros(len(track), bool)
-    for lo, hi in gaps:
-        drop |= (track.frames > lo) & (track.frames < hi)
-    if not drop.any():
-        return track
-    keep = ~drop
+def _track_rows(track: Track, keep: NDArray[np.bool_]) -> Track:
+    """`track` with only the frames where `keep` (F,) is True."""
     return dataclasses.replace(
         track,
         frames=track.frames[keep],
@@ -1114,6 +1099,14 @@ def _without_frames(track: Track, gaps: list[tuple[int, int]]) -> Track:
         source=track.source[keep],
         spread=None if track.spread is None else track.spread[keep],
     )
+
+
+def _without_frames(track: Track, gaps: list[tuple[int, int]]) -> Track:
+    """`track` without its frames strictly inside any (lo, hi) of `gaps`."""
+    drop = np.zeros(len(track), bool)
+    for lo, hi in gaps:
+        drop |= (track.frames > lo) & (track.frames < hi)
+    return _track_rows(track, ~drop) if drop.any() else track
 
 
 def _is_file_detector(det: Any) -> bool:  # noqa: ANN401
