@@ -129,9 +129,9 @@ class PipelineConfig:
             ends and starts; never two different phones), and fill the gaps between them
             (tracks without a phone only up to `motion_stitch.fill_max_gap_s`). Off: the
             ByteTrack-style output, one id per tracker track. Measured (camera + phones +
-            PDR, off -> on): nine simulated campus test scenes IDSW 112 -> 99, HOTA 0.601 ->
-            0.609; MOT17-derived (7 real sequences) HOTA 0.474 -> 0.491, IDSW 643 -> 640;
-            camera only: campus IDSW 170 -> 118, HOTA 0.435 -> 0.495; MOT15 FRCNN (real
+            PDR, off -> on): nine simulated campus test scenes IDSW 111 -> 97, HOTA 0.600 ->
+            0.609; MOT17-derived (7 real sequences) HOTA 0.460 -> 0.493, IDSW 633 -> 624;
+            camera only: campus IDSW 170 -> 119, HOTA 0.435 -> 0.494; MOT15 FRCNN (real
             detections, 11 sequences) HOTA 0.389 -> 0.388, IDSW 364 -> 348 (README).
         motion_stitch: the gates of motion stitching (`trackfuse.stitch.MotionStitchConfig`).
         detector_errors: "skip" (a detector exception on one frame gives an empty frame and a

@@ -85,7 +85,7 @@ class MotionStitchConfig:
             off: MOT15 FRCNN (11 sequences, camera only; without stitching HOTA 0.389, IDSW
             364) HOTA 0.388 / 0.382 / -, IDSW 348 / 346 / -; MOT17-derived with phones
             0.491 / 0.499 / 0.475; six simulated campus val scenes with phones 0.603 / 0.601 /
-            0.601. Lower trusts fewer links in crowds. 0 turns the test off.
+            0.601 (those two with the earlier 4 s `track_buffer_phone_s`). Lower trusts fewer links in crowds. 0 turns the test off.
         free_target: drop a link when another track, observed in the start's first frame,
             lies closer to the predicted position than the start does (the spot the end
             walks to is taken: on MOT17-derived 8 % of such links were right).
@@ -146,6 +146,18 @@ class TrackEnds:
     ok: NDArray[np.bool_]
 
 
+def _observed(track: Track) -> NDArray[np.bool_]:
+    """(F,) True on the track's detected frames with a finite box."""
+    return (track.source == Source.DETECTED) & np.isfinite(track.layouts[:, :4]).all(axis=1)
+
+
+def _predict(ends: TrackEnds, starts: TrackEnds, ii: NDArray, jj: NDArray) -> tuple[F64, F64]:
+    """For pairs (ends[ii], starts[jj]): the end's foot point carried across the gap at the
+    mean of the two velocities (K, 2) pixels, and the gap dt (K,) seconds."""
+    dt = starts.t[jj] - ends.t[ii]
+    return ends.pos[ii] + 0.5 * (ends.vel[ii] + starts.vel[jj]) * dt[..., None], dt
+
+
 def _fit_end(tt: F64, xy: F64, at: float) -> tuple[F64, F64]:
     """Least-squares line through (tt, xy) (n,), (n, 2): its value at `at` and its slope."""
     if len(tt) < 2 or np.ptp(tt) <= 0:
@@ -173,7 +185,7 @@ def track_ends(
     height = np.full(n, np.nan)
     ok = np.zeros(n, bool)
     for i, tr in enumerate(tracks):
-        obs = (tr.source == Source.DETECTED) & np.isfinite(tr.layouts[:, :4]).all(axis=1)
+        obs = _observed(tr)
         if not obs.any():
             continue
         f = tr.frames[obs]
@@ -226,8 +238,8 @@ def candidate_pairs(
         keep &= (ph[ii] == "") | (ph[jj] == "") | (ph[ii] == ph[jj])
     dt = starts.t[jj] - ends.t[ii]
     keep &= (dt > 0) & (dt <= config.max_gap_s)
-    ii, jj, dt = ii[keep], jj[keep], dt[keep]
-    pred = ends.pos[ii] + 0.5 * (ends.vel[ii] + starts.vel[jj]) * dt[:, None]
+    ii, jj = ii[keep], jj[keep]
+    pred, dt = _predict(ends, starts, ii, jj)
     h_ref = np.sqrt(ends.height[ii] * starts.height[jj])
     err = np.linalg.norm(pred - starts.pos[jj], axis=1) / h_ref
     cost = err / (config.pos_sigma + config.vel_sigma * dt)
@@ -239,18 +251,17 @@ def candidate_pairs(
 @dataclass(frozen=True)
 class _Observed:
     """Every track's observed foot points, sorted by frame: track index (M,), frame (M,),
-    foot (M, 2) pixels, height (M,) pixels."""
+    foot (M, 2) pixels."""
 
     track: NDArray[np.int64]
     frame: NDArray[np.int64]
     foot: F64
-    height: F64
 
     @classmethod
     def of(cls, tracks: list[Track]) -> _Observed:
         idx, fr, lay = [], [], []
         for i, tr in enumerate(tracks):
-            obs = (tr.source == Source.DETECTED) & np.isfinite(tr.layouts[:, :4]).all(axis=1)
+            obs = _observed(tr)
             idx.append(np.full(int(obs.sum()), i))
             fr.append(tr.frames[obs])
             lay.append(tr.layouts[obs, :4])
@@ -259,7 +270,7 @@ class _Observed:
         l4 = np.concatenate(lay).reshape(-1, 4)
         order = np.argsort(frame, kind="stable")
         foot = np.c_[l4[:, 0], l4[:, 1] + l4[:, 3] / 2]
-        return cls(track[order], frame[order], foot[order], l4[order, 3])
+        return cls(track[order], frame[order], foot[order])
 
     def others(self, frame: int, exclude: int) -> F64:
         """(K, 2) foot points of the tracks other than `exclude` observed in `frame`."""
@@ -272,8 +283,7 @@ def _crowd_ok(
     i: int, j: int, ends: TrackEnds, starts: TrackEnds, obs: _Observed, cfg: MotionStitchConfig
 ) -> bool:
     """The crowd tests of link i -> j (`crowd_ratio`, `free_target`)."""
-    dt = starts.t[j] - ends.t[i]
-    pred = ends.pos[i] + 0.5 * (ends.vel[i] + starts.vel[j]) * dt
+    pred = _predict(ends, starts, np.int64(i), np.int64(j))[0]
     h_ref = float(np.sqrt(ends.height[i] * starts.height[j]))
     err = float(np.linalg.norm(pred - starts.pos[j]))
     at_start = obs.others(int(starts.frame[j]), j)

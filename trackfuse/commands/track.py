@@ -148,9 +148,10 @@ def track_sequence(
     """Track one sequence folder and write out_dir/tracks.txt, tracks.csv (+ annotated.mp4).
 
     Camera-only runs with a classic filler (none, linear, kalman) and `stitch` off take the
-    direct path here, which also times tracker.update alone. With phones (the sequence has phone logs and
-    `phones`) or a learned filler (ltrajdiff or a checkpoint path) the whole fusion pipeline
-    runs (trackfuse.pipeline.track_sequence); its time per frame is the pipeline's.
+    direct path here, which also times tracker.update alone. With phones (the sequence has
+    phone logs and `phones`), a learned filler (ltrajdiff or a checkpoint path) or `stitch`
+    the whole fusion pipeline runs (trackfuse.pipeline.track_sequence); its time per frame
+    is the pipeline's.
     """
     from tqdm import tqdm
 
