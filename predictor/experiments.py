@@ -211,6 +211,13 @@ def _mean_std(rows: list[dict], key: str) -> tuple[float, float]:
     return float(vals.mean()), float(vals.std(ddof=0)) if len(vals) > 1 else 0.0
 
 
+def model_stamp(path: Path) -> str:
+    """What identifies one state of a cached model: its epochs and training seconds."""
+    ts = read_payload(path).get("train_state") or {}
+    history = json.loads(ts.get("history", "[]"))
+    return f"epoch {ts.get('epoch', 0)}, {history[-1]['seconds'] if history else 0} s"
+
+
 # ----------------------------------------------------------------------------- runner
 class Runner:
     def __init__(self, out: Path, protocol: Protocol, train_w: Windows, val_w: Windows, test_w: Windows,
@@ -261,13 +268,17 @@ class Runner:
         kw = {"steps": self.p.ddim_steps, "samples": self.p.samples, "threads": self.threads, **kw}
         return PredictorInfiller(load_checkpoint(path), **kw)
 
-    def result(self, key: str, fn) -> dict:  # noqa: ANN001
-        """Cached evaluation."""
+    def result(self, key: str, fn, model: Path | None = None) -> dict:  # noqa: ANN001
+        """Cached evaluation; with `model`, recomputed when that checkpoint has trained on
+        since (a longer --max-minutes resumes cached models)."""
         f = self.out / "results" / f"{key.replace('/', '_').replace(' ', '_')}.json"
+        stamp = None if model is None else model_stamp(model)
         if f.is_file():
-            return json.loads(f.read_text())
+            r = json.loads(f.read_text())
+            if r.pop("model_stamp", None) == stamp:
+                return r
         r = fn()
-        atomic_write_text(f, json.dumps(r, indent=1))
+        atomic_write_text(f, json.dumps({**r, "model_stamp": stamp}, indent=1))
         return r
 
     def eval_model(
@@ -283,7 +294,7 @@ class Runner:
                 filler = filler or self.infiller(name, path)
                 return evaluate(filler, self.test_w, mask)
 
-            out[mk] = self.result(f"{name}-{variant}-seed{seed}-{mk}", run)
+            out[mk] = self.result(f"{name}-{variant}-seed{seed}-{mk}", run, path)
         return out
 
 
@@ -373,7 +384,7 @@ def sampler_table(r: Runner, mask: np.ndarray) -> dict:
                                           repeats=1 if "sampler" in kw else 3)  # fmt: skip
             return res
 
-        rows[label] = r.result(f"sampler-{label.replace(' ', '')}-n{n}", run)
+        rows[label] = r.result(f"sampler-{label.replace(' ', '')}-n{n}", run, path)
     return rows
 
 

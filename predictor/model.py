@@ -50,7 +50,8 @@ BASE_KINDS = ("internal", "pdr")
 #: reproduce the behaviour of those checkpoints (a missing key loads as these)
 LEGACY_CONFIG = {"residual": False, "base_extrapolation": "constant", "base_max_offset": 1.0,
                  "seen_loss_weight": 1.0, "residual_scale": 1.0,
-                 "base_kind": "internal", "size_scale_px": 0.0}  # fmt: skip
+                 "base_kind": "internal", "size_scale_px": 0.0, "zero_init_out": False,
+                 "gap_scale_frames": 0.0}  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -115,6 +116,22 @@ class LTrajDiffConfig:
             their IoU; with k the error shrinks with the box below the reference height (the
             median box is 87 px tall on the simulated training windows). Needs the anchor
             height (`size_factor`); checkpoints without the field load as 0.
+        zero_init_out: start the denoiser's output layer at zero, so that the untrained
+            y_0-predicting residual model returns its base exactly and training can only
+            move it from there (as DiT and ControlNet zero-start their last layers). Off, a
+            randomly initialised output adds a random residual that short trainings do not
+            remove (after one CPU minute: IoU-D 0.78 against its base's 0.92). It changes
+            only the initialisation: checkpoints without the field load as False.
+        gap_scale_frames: 0 (off), or G frames: the residual of a hidden frame d frames from
+            the nearest seen one is scaled by min(1, d / G) on top of the other scales (seen
+            frames: 1 / G; a window with no seen frame: 1), i.e. the diffusion runs over
+            (x_0 - base) / (residual_scale k g). The base is nearly exact next to a seen
+            frame and drifts with the distance from it, so the scaled target has about the
+            same spread everywhere and the network's output error shrinks where the base is
+            already right (after one CPU minute without it the network shifted well-seen
+            windows by about a pixel, which costs narrow boxes a tenth of their IoU). Larger
+            G trusts the base further from the seen frames. Checkpoints without the field
+            load as 0.
     """
 
     length: int = field(default=50, metadata={"bounds": (2, 1000)})
@@ -142,6 +159,8 @@ class LTrajDiffConfig:
     residual_scale: float = field(default=0.1, metadata={"bounds": (1e-3, 100.0)})
     base_kind: str = "pdr"
     size_scale_px: float = field(default=80.0, metadata={"bounds": (0.0, 1e5)})
+    zero_init_out: bool = True
+    gap_scale_frames: float = field(default=10.0, metadata={"bounds": (0.0, 1000.0)})
 
     def __post_init__(self) -> None:
         _check_bounds(self)
@@ -210,6 +229,18 @@ def interpolate_masked(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     out = xp + w * (xn - xp)
     out = torch.where(mask[..., None], x, out)
     return torch.where(mask.any(dim=1)[:, None, None], out, torch.zeros_like(out))
+
+
+def gap_factor(mask: torch.Tensor, frames: float) -> torch.Tensor:
+    """(n, T) min(1, d / frames), d the distance in frames from each frame to the nearest
+    seen one (seen frames: d = 1; windows with no seen frame: 1). mask: (n, T) bool seen."""
+    n, t = mask.shape
+    pos = torch.arange(t, device=mask.device, dtype=torch.float32).expand(n, t)
+    big = torch.full_like(pos, float(4 * t + 4))
+    last = torch.cummax(torch.where(mask, pos, -big), dim=1).values  # last seen at or before
+    nxt = torch.where(mask, pos, big).flip(1).cummin(dim=1).values.flip(1)  # next seen
+    d = torch.minimum(pos - last, nxt - pos).clamp(min=1.0)
+    return (d / frames).clamp(max=1.0)
 
 
 def residual_base(
@@ -360,6 +391,9 @@ class Denoiser(nn.Module):
         self.fc_out = nn.Linear(d, LAYOUT_DIM)
         self.d = d
         nn.init.normal_(self.pos, std=0.02)
+        if cfg.zero_init_out:
+            nn.init.zeros_(self.fc_out.weight)
+            nn.init.zeros_(self.fc_out.bias)
 
     def forward(self, y: torch.Tensor, k: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
         """y (B, T, 5), k (B,) steps, memory (B, S, D) -> eps_hat (B, T, 5)."""
@@ -517,15 +551,22 @@ class LTrajDiff(nn.Module):
         k = (anchor[:, 3] / self.cfg.size_scale_px).clamp(0.05, 1.0)
         return torch.nan_to_num(k, nan=1.0).to(anchor.dtype)
 
-    def _residual_scale(self, size: torch.Tensor | None, n: int) -> torch.Tensor | float:
-        """residual_scale (x k per window on cx, cy, w, h when `size` is given; depth keeps
-        1): a float or (n, 1, 5)."""
+    def _residual_scale(
+        self, size: torch.Tensor | None, mask: torch.Tensor
+    ) -> torch.Tensor | float:
+        """The scale of the diffused residual: residual_scale, x k per window on cx, cy, w, h
+        when `size` is given (depth keeps 1), x the gap factor per frame (`gap_factor`)
+        when `gap_scale_frames` is on; a float, or (n, 1 or T, 5). mask: (n, T) bool seen."""
         if not self.residual:
             return 1.0
-        if size is None:
-            return self.cfg.residual_scale
-        k = size.reshape(n, 1, 1).expand(n, 1, 4)
-        return self.cfg.residual_scale * torch.cat([k, torch.ones_like(k[..., :1])], dim=-1)
+        n = mask.shape[0]
+        s: torch.Tensor | float = self.cfg.residual_scale
+        if size is not None:
+            k = size.reshape(n, 1, 1).expand(n, 1, 4)
+            s = self.cfg.residual_scale * torch.cat([k, torch.ones_like(k[..., :1])], dim=-1)
+        if self.cfg.gap_scale_frames > 0:
+            s = s * gap_factor(mask, self.cfg.gap_scale_frames)[..., None]  # (n, T, 1 or 5)
+        return s
 
     @torch.no_grad()
     def sample(
@@ -565,7 +606,7 @@ class LTrajDiff(nn.Module):
         base = self.base(x, mask, base)  # (n, T, 5)
         memory = self.encode(x, mask, phone, base).repeat_interleave(samples, dim=0)  # (n k, S, D)
         use_wb = write_back and self.cfg.use_visual
-        s = self._residual_scale(size, n)  # float or (n, 1, 1)
+        s = self._residual_scale(size, mask)  # float or (n, 1 or T, 5)
         known = ((x - base) / s).repeat_interleave(samples, dim=0)  # exactly 0 on seen frames
         r = sample_loop(
             self.denoiser.bind(memory),  # memory K/V projected once
@@ -577,7 +618,7 @@ class LTrajDiff(nn.Module):
             device=x.device,
             x_T=x_T,
         ).view(n, samples, t, d)
-        s = s if isinstance(s, float) else s[:, None]  # (n, 1, 1, 5) over the samples
+        s = s if isinstance(s, float) else s[:, None]  # (n, 1, 1 or T, 5) over the samples
         return base[:, None] + s * r
 
     def forward(self, *args, **kwargs) -> torch.Tensor:  # noqa: ANN002, ANN003
@@ -620,7 +661,7 @@ class LTrajDiff(nn.Module):
         b0 = self.base(x0, mask, base)  # from the seen frames of x0 only (and the PDR base)
         r0 = x0 - b0  # (B, T, 5); 0 on the seen frames with the residual
         if self.residual:
-            r0 = r0 / self._residual_scale(size, b)
+            r0 = r0 / self._residual_scale(size, mask)
         y = self.train_scheduler.add_noise(r0, eps, k)  # y_k = sqrt(a_bar) r0 + sqrt(1-a_bar) eps
         out = self.denoise(y, k, self.encode(x0, mask, phone, b0))
         target = r0 if self.cfg.prediction_type == "sample" else eps

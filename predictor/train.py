@@ -24,7 +24,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -73,6 +73,11 @@ class TrainConfig:
         device: "cpu" or "cuda[:i]".
         group_batches: batch the windows of one scene window together (HiVT-lite's
             cross-agent attention needs partners in the batch).
+        ema: decay of the exponential moving average of the weights that is validated,
+            kept as the best state and shipped (as diffusion models are trained), with the
+            usual warm-up min(ema, (1 + n) / (10 + n)) after n optimiser steps; 0: off (the
+            raw weights). Higher averages over more steps (smoother, slower to follow).
+            The raw weights keep training and are in the training state for --resume.
     """
 
     epochs: int = field(default=30, metadata={"bounds": (1, 100000)})
@@ -88,6 +93,7 @@ class TrainConfig:
     max_minutes: float = field(default=0.0, metadata={"bounds": (0.0, 1e6)})
     device: str = "cpu"
     group_batches: bool = False
+    ema: float = field(default=0.999, metadata={"bounds": (0.0, 0.99999)})
 
     def __post_init__(self) -> None:
         _check_bounds(self)
@@ -213,6 +219,36 @@ def evaluate_loss(
     return total / max(count, 1)
 
 
+class _Ema:
+    """Exponential moving average of a model's state (float tensors averaged, the rest
+    copied), with the warm-up decay min(decay, (1 + n) / (10 + n)) after n updates."""
+
+    def __init__(self, model: nn.Module, decay: float) -> None:
+        self.decay, self.updates = decay, 0
+        self.state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        self.updates += 1
+        d = min(self.decay, (1 + self.updates) / (10 + self.updates))
+        cur = model.state_dict()
+        avg = [k for k, v in self.state.items() if v.is_floating_point()]
+        torch._foreach_lerp_([self.state[k] for k in avg], [cur[k].detach() for k in avg], 1.0 - d)
+        for k, v in self.state.items():
+            if not v.is_floating_point():
+                v.copy_(cur[k])
+
+    @torch.no_grad()
+    def evaluate(self, model: nn.Module, fn: Callable[[], float]) -> float:
+        """fn() with the averaged weights loaded into `model`; the raw weights put back."""
+        raw = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        model.load_state_dict(self.state)
+        try:
+            return fn()
+        finally:
+            model.load_state_dict(raw)
+
+
 def _rng_state(gen: torch.Generator) -> dict:
     return {"generator": gen.get_state(), "torch": torch.get_rng_state()}
 
@@ -302,6 +338,11 @@ def train(
             int(ts["bad_epochs"]),
         )
         history = json.loads(ts["history"])
+    ema = _Ema(model, cfg.ema) if cfg.ema > 0 else None
+    if resume and ema is not None:
+        if "ema" in ts:  # else a training state from before the average: start it here
+            ema.state = {k: v.clone() for k, v in ts["ema"]["state"].items()}
+            ema.updates = int(ts["ema"]["updates"])
     net: nn.Module = model
     if world > 1:
         net = nn.parallel.DistributedDataParallel(
@@ -309,7 +350,8 @@ def train(
         )
     data = _tensors(train_windows, device)
     src = pdr_source(model, train_windows)  # the PDR base (base_kind "pdr"), else None
-    t_start = time.monotonic()
+    # the budget counts the whole run: a resumed run starts at the seconds already spent
+    t_start = time.monotonic() - (float(history[-1]["seconds"]) if history else 0.0)
     stopped_early = False
     epoch = start_epoch
     desc = {"train_windows": len(train_windows), "val_windows": len(val_windows),
@@ -361,14 +403,19 @@ def train(
             if cfg.grad_clip > 0:
                 nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
             opt.step()
+            if ema is not None:
+                ema.update(model)
             total += float(loss.detach()) * len(idx_r)
             count += len(idx_r)
         sched.step()
-        val = evaluate_loss(model, norm, val_windows)
+        if ema is None:
+            val = evaluate_loss(model, norm, val_windows)
+        else:
+            val = ema.evaluate(model, lambda: evaluate_loss(model, norm, val_windows))
         improved = val < best_val * (1.0 - cfg.min_delta) if math.isfinite(best_val) else True
         if improved:
             best_val, bad_epochs = val, 0
-            best_state = copy.deepcopy(model.state_dict())
+            best_state = copy.deepcopy(model.state_dict() if ema is None else ema.state)
         else:
             bad_epochs += 1
         history.append({"epoch": epoch + 1, "train_loss": total / max(count, 1), "val_loss": val,
@@ -385,6 +432,9 @@ def train(
                 "rng": _rng_state(gen), "epoch": epoch + 1, "best_val": best_val,
                 "bad_epochs": bad_epochs, "history": json.dumps(history),
             }  # fmt: skip
+            if ema is not None:
+                train_state["ema"] = {"state": {k: v.detach().cpu() for k, v in ema.state.items()},
+                                      "updates": ema.updates}  # fmt: skip
             save_checkpoint(out, name=name, model=model, normalizer=norm, window=window,
                             data=desc, train_state=train_state, state_dict=best_state)  # fmt: skip
         if cfg.max_minutes and time.monotonic() - t_start > 60 * cfg.max_minutes:

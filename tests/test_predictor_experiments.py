@@ -50,6 +50,14 @@ def test_quick_protocol_writes_every_table_and_caches(tmp_path, capsys) -> None:
     assert cli_main(args) == 0
     assert {p: p.stat().st_mtime_ns for p in (out / "models").glob("*.pt")} == stamp
     assert json.loads((out / "predictor.json").read_text())["table1"] == s["table1"]
+    # a longer budget resumes the cached models, and their cached results are recomputed
+    lstm = out / "results" / "lstm-full-seed0-random.json"
+    linear = out / "results" / "linear-full-seed0-random.json"
+    assert json.loads(lstm.read_text())["model_stamp"].startswith("epoch 1,")
+    before = linear.stat().st_mtime_ns
+    assert cli_main([*args, "--epochs", "2"]) == 0
+    assert json.loads(lstm.read_text())["model_stamp"].startswith("epoch 2,")
+    assert linear.stat().st_mtime_ns == before  # no model: kept
     capsys.readouterr()
 
 

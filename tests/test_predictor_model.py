@@ -7,6 +7,7 @@ import torch
 
 from trackfuse.predictor.model import (
     LEM,
+    gap_factor,
     LTrajDiff,
     LTrajDiffConfig,
     interpolate_masked,
@@ -273,5 +274,51 @@ def test_residual_loss_targets_and_switches() -> None:
     a = w0.loss(x, m, ph, generator=torch.Generator().manual_seed(1))
     b = w0.loss(x, m, ph, generator=torch.Generator().manual_seed(1))
     torch.testing.assert_close(a, b)
-    r0 = (x - w0.base(x, m))[~m] / w0.cfg.residual_scale
+    r0 = ((x - w0.base(x, m)) / w0._residual_scale(None, m))[~m]  # residual_scale x gap factor
     torch.testing.assert_close(a, r0.pow(2).mean())
+
+
+def test_gap_factor_grows_with_the_distance_from_the_nearest_seen_frame() -> None:
+    m = torch.zeros(2, 12, dtype=torch.bool)
+    m[0, [2, 9]] = True  # row 1: nothing seen
+    g = gap_factor(m, 4.0)
+    want = torch.tensor([2, 1, 1, 1, 2, 3, 3, 2, 1, 1, 1, 2], dtype=torch.float32) / 4
+    torch.testing.assert_close(g[0], want)  # seen frames count as distance 1
+    assert torch.all(g[1] == 1.0)
+    assert torch.all(gap_factor(m, 1.0)[0] == 1.0)  # G = 1: every frame unscaled
+
+
+def test_untrained_default_model_returns_its_base_and_random_init_does_not() -> None:
+    torch.manual_seed(0)
+    gen = torch.Generator().manual_seed(3)
+    x, ph = torch.randn(5, 20, 5, generator=gen), torch.randn(5, 20, 3, generator=gen)
+    m = random_mask(5, 20, generator=gen)
+    s = DDIMScheduler(50, prediction_type="sample")
+    s.set_timesteps(5)
+    fresh = LTrajDiff(LTrajDiffConfig(**SMALL)).eval()  # zero_init_out, gap scale on
+    assert fresh.cfg.zero_init_out and fresh.cfg.gap_scale_frames > 0
+    y = fresh.sample(x, m, ph, s, samples=2, generator=gen)
+    base = fresh.base(x, m)
+    torch.testing.assert_close(y, base[:, None].expand_as(y), atol=1e-6, rtol=0)
+    rand = LTrajDiff(LTrajDiffConfig(**SMALL, zero_init_out=False)).eval()
+    y2 = rand.sample(x, m, ph, s, generator=gen)[:, 0]
+    assert (y2 - base)[~m].abs().max() > 1e-3
+    torch.testing.assert_close(y2[m], x[m])  # seen frames written back either way
+
+
+def test_gap_scale_shrinks_the_residual_next_to_seen_frames() -> None:
+    """A model whose output is a constant residual moves the frames next to a seen one by
+    1/G of what it moves frames G or more away."""
+    torch.manual_seed(0)
+    model = LTrajDiff(LTrajDiffConfig(**SMALL, gap_scale_frames=5.0)).eval()
+    with torch.no_grad():  # the denoiser's output: y_0 = 1 everywhere
+        model.denoiser.fc_out.bias.fill_(1.0)
+    x, ph = torch.zeros(1, 20, 5), torch.zeros(1, 20, 3)
+    m = torch.zeros(1, 20, dtype=torch.bool)
+    m[0, 0] = True
+    s = DDIMScheduler(50, prediction_type="sample")
+    s.set_timesteps(3)
+    r = model.sample(x, m, ph, s, x_T="zero")[0, 0] - model.base(x, m)[0]  # (20, 5)
+    torch.testing.assert_close(r[1] * 5, r[10], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(r[10], r[19])
+    assert torch.all(r[0] == 0) and torch.all(r[10] > 0)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -59,6 +61,40 @@ def test_resume_continues_exactly(data, tmp_path) -> None:
     with pytest.raises(ValueError, match="config differs"):
         train("unet", tr, va, model_overrides={**TINY_BASE, "d_model": 32}, cfg=cfg3, out=split,
               resume=True, progress=False)  # fmt: skip
+
+
+def test_the_weight_average_is_validated_and_shipped(data, tmp_path) -> None:
+    tr, va = data
+    cfg = TrainConfig(epochs=2, batch_size=16, patience=10, seed=2, ema=0.9)
+    res = train("unet", tr, va, model_overrides=TINY_BASE, cfg=cfg, out=tmp_path / "e.pt",
+                progress=False)  # fmt: skip
+    p = read_payload(tmp_path / "e.pt")
+    ts = p["train_state"]
+    assert ts["ema"]["updates"] == 2 * int(np.ceil(len(tr) / 16))
+    best_is_last = res.history[-1]["val_loss"] == res.best_val
+    if best_is_last:  # the shipped state is the average, not the raw weights
+        assert _states_equal(p["state_dict"], ts["ema"]["state"])
+    assert not _states_equal(p["state_dict"], ts["model"])
+    ck = load_checkpoint(tmp_path / "e.pt")
+    assert evaluate_loss(ck.model, ck.normalizer, va) == pytest.approx(res.best_val, rel=1e-5)
+    # off: the raw weights are the shipped ones and no average is kept
+    train("unet", tr, va, model_overrides=TINY_BASE, cfg=TrainConfig(epochs=1, batch_size=16, ema=0.0),
+          out=tmp_path / "r.pt", progress=False)  # fmt: skip
+    q = read_payload(tmp_path / "r.pt")
+    assert "ema" not in q["train_state"]
+    assert _states_equal(q["state_dict"], q["train_state"]["model"])
+
+
+def test_the_time_budget_counts_the_resumed_run_too(data, tmp_path) -> None:
+    tr, va = data
+    out = tmp_path / "t.pt"
+    train("unet", tr, va, model_overrides=TINY_BASE, cfg=TrainConfig(epochs=1, batch_size=16),
+          out=out, progress=False)  # fmt: skip
+    first = json.loads(read_payload(out)["train_state"]["history"])[-1]["seconds"]
+    # a budget already spent: the resumed run stops after one more epoch
+    res = train("unet", tr, va, model_overrides=TINY_BASE, resume=True, out=out, progress=False,
+                cfg=TrainConfig(epochs=10, batch_size=16, max_minutes=first / 120))  # fmt: skip
+    assert len(res.history) == 2 and res.history[1]["seconds"] > first
 
 
 def test_early_stopping(data, tmp_path) -> None:
