@@ -7,9 +7,9 @@ import torch
 
 from trackfuse.predictor.model import (
     LEM,
-    gap_factor,
     LTrajDiff,
     LTrajDiffConfig,
+    gap_factor,
     interpolate_masked,
     mid_config,
     random_mask,
