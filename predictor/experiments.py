@@ -73,6 +73,9 @@ ABLATIONS = {
     # without the box-size scaling of the residual (size_scale_px)
     "w/o PDR base": {"base_kind": "internal"},
     "w/o size scale": {"size_scale_px": 0.0},
+    # not in the paper: without the residual's scaling by the distance from the nearest seen
+    # frame (gap_scale_frames)
+    "w/o gap scale": {"gap_scale_frames": 0.0},
 }
 
 

@@ -41,7 +41,7 @@ import torch
 from trackfuse.channels import PHONE_CHANNELS
 from trackfuse.infill import InfillBatch, Infiller, InfillResult
 from trackfuse.predictor.checkpoint import Checkpoint, load_checkpoint
-from trackfuse.predictor.pdr_base import full_phone, pdr_base_raw, to_model_space
+from trackfuse.predictor.pdr_base import PDR_COMPONENTS, full_phone, pdr_base_raw, to_model_space
 from trackfuse.predictor.scheduler import DDIMScheduler, DDPMScheduler
 
 
@@ -113,6 +113,7 @@ class PredictorInfiller(Infiller):
         self.pdr_base = bool(getattr(self.model, "pdr_base", False))
         self._warned_camera = False
         self._cameras: Sequence | None = None  # per window, set by fill_with_cameras
+        self._given_base: np.ndarray | None = None  # (B, T, 5) raw, set by fill_with_base
         self.diffusion = getattr(self.model, "kind", "") == "diffusion"
         if self.diffusion:
             k = self.cfg.diffusion_steps
@@ -226,6 +227,23 @@ class PredictorInfiller(Infiller):
         finally:
             self._cameras = None
 
+    def fill_with_base(self, batch: InfillBatch, base: np.ndarray) -> InfillResult:
+        """`fill` with the PDR base taken from `base` (B, T, 5) raw layouts (pixels / metres)
+        where it is finite, e.g. the phone-dead-reckoning fill of the whole track, which
+        sees more seen frames around a gap than the window does; the window's own PDR
+        fill elsewhere. Only the PDR components (cx, cy, h) are read, and only by PDR-base
+        checkpoints at the model's frame rate (otherwise this is `fill`)."""
+        base = np.asarray(base, np.float64)
+        if base.shape != batch.layouts.shape:
+            raise ValueError(f"base of shape {base.shape} for windows of {batch.layouts.shape}")
+        if not self._rate_matches(batch):
+            return self.fill(batch)
+        self._given_base = base
+        try:
+            return self.fill(batch)
+        finally:
+            self._given_base = None
+
     def _base_raw(self, batch: InfillBatch, seen: np.ndarray, t_model: int) -> np.ndarray | None:
         """(B, T_model, 5) raw PDR base (NaN where unavailable), or None (not a PDR-base
         checkpoint, no camera, no IMU channel)."""
@@ -252,6 +270,11 @@ class PredictorInfiller(Infiller):
                 return None
         raw = pdr_base_raw(batch.layouts, seen, batch.times, phone, cams, valid=batch.valid,
                            image_size=batch.image_size)  # fmt: skip
+        if self._given_base is not None:
+            comp = list(PDR_COMPONENTS)
+            given = self._given_base[..., comp]
+            ok = np.isfinite(given) & ~seen[..., None] & batch.valid[..., None]
+            raw[..., comp] = np.where(ok, given, raw[..., comp])
         return np.pad(raw, ((0, 0), (0, t_model - batch.shape[1]), (0, 0)),
                       constant_values=np.nan)  # fmt: skip
 

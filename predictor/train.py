@@ -68,8 +68,8 @@ class TrainConfig:
         weight_decay: Adam L2 penalty; grad_clip: max gradient norm (0: off).
         seed: seeds the model init, shuffling, masks and noise.
         val_fraction: share of scenes held out when no validation data is given.
-        max_minutes: wall-clock budget; training stops after the epoch that passes it
-            (0: none).
+        max_minutes: wall-clock budget of the whole run, the time before a --resume
+            included; training stops after the epoch that passes it (0: none).
         device: "cpu" or "cuda[:i]".
         group_batches: batch the windows of one scene window together (HiVT-lite's
             cross-agent attention needs partners in the batch).

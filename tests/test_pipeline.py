@@ -266,6 +266,51 @@ def test_span_window_infiller_cuts_long_tracks_for_a_fixed_length_filler() -> No
     assert np.isnan(no_fb.layouts[0, 200:260]).all()
 
 
+class TakesBase(Infiller):
+    """A filler that returns the base it is given (`fill_with_base`), else a constant."""
+
+    name = "takes-base"
+
+    def __init__(self) -> None:
+        self.bases: list[np.ndarray] = []
+
+    def fill(self, batch: InfillBatch) -> InfillResult:
+        return InfillResult(np.where(batch.mask[..., None], batch.layouts, -1.0))
+
+    def fill_with_base(self, batch: InfillBatch, base: np.ndarray) -> InfillResult:
+        self.bases.append(base)
+        return InfillResult(np.where(batch.mask[..., None], batch.layouts, base))
+
+
+def test_span_window_infiller_routes_long_spans_and_hands_the_fallback_fill_as_base() -> None:
+    t = 300
+    x = np.arange(t, dtype=float)
+    lay = np.stack([10 + 2 * x, 50 + x, 20 + 0 * x, 40 + 0 * x, 5 + 0 * x], axis=1)[None]
+    mask = np.ones((1, t), bool)
+    mask[0, 100:105] = False  # 5 frames: the inner filler
+    mask[0, 150:170] = False  # 20 frames: within the window but over max_span
+    batch = InfillBatch(lay, mask, x[None] / 10, np.ones((1, t), bool))
+    fb = LinearInfiller(max_gap_s=100.0)
+    inner = Counting(TakesBase())  # no fill_with_base through Counting: plain fill, -1
+    res = SpanWindowInfiller(inner, 50, fallback=fb, max_span=10).fill(batch)
+    assert inner.batches == [(1, 50)]  # only the short span was cut
+    assert (res.layouts[0, 100:105] == -1).all()
+    np.testing.assert_allclose(res.layouts[0, 150:170], lay[0, 150:170], atol=1e-9)
+    # short rows (t <= length) are routed the same way when max_span is lowered
+    short = InfillBatch(lay[:, 140:180], mask[:, 140:180], x[None, 140:180] / 10, np.ones((1, 40), bool))
+    r2 = SpanWindowInfiller(inner, 50, fallback=fb, max_span=10).fill(short)
+    np.testing.assert_allclose(r2.layouts[0, 10:30], lay[0, 150:170], atol=1e-9)
+    # a filler that takes a base gets the fallback's fill of the whole row, cut to its window
+    takes = TakesBase()
+    r3 = SpanWindowInfiller(takes, 50, fallback=fb).fill(batch)
+    assert len(takes.bases) == 1 and takes.bases[0].shape == (2, 50, 5)
+    np.testing.assert_allclose(r3.layouts[0, 100:105], lay[0, 100:105], atol=1e-9)
+    np.testing.assert_allclose(r3.layouts[0, 150:170], lay[0, 150:170], atol=1e-9)
+    off = TakesBase()
+    r4 = SpanWindowInfiller(off, 50, fallback=fb, base_from_fallback=False).fill(batch)
+    assert off.bases == [] and (r4.layouts[0, 100:105] == -1).all()
+
+
 def test_load_infiller_specs_and_bad_checkpoints(tmp_path: Path) -> None:
     assert load_infiller("none") is None
     assert isinstance(load_infiller("linear"), LinearInfiller)

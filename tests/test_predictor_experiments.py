@@ -35,7 +35,7 @@ def test_quick_protocol_writes_every_table_and_caches(tmp_path, capsys) -> None:
         "ltrajdiff",
     }
     assert set(s["table3"]) == {"w/o RMS", "w/o MFM", "w/o TAM", "w/o LEM", "w/o residual",
-                                "w/o PDR base", "w/o size scale", "full"}  # fmt: skip
+                                "w/o PDR base", "w/o size scale", "w/o gap scale", "full"}  # fmt: skip
     assert set(s["table4"]) == {"w/o mobile", "w/o visual", "full"}
     assert set(s["sampler"]) == {"DDPM 100", "DDIM 5", "DDIM 10", "DDIM 20", "DDIM 50"}
     for row in s["table1"].values():
@@ -44,7 +44,7 @@ def test_quick_protocol_writes_every_table_and_caches(tmp_path, capsys) -> None:
     assert "Table 1" in md and "Table 4" in md and "ms per 32 windows" in md
     assert (out / "examples.png").stat().st_size > 1000
     n_models = len(list((out / "models").glob("*.pt")))
-    assert n_models == 7 + 7 + 2  # learned table-1 models + ablations + modalities
+    assert n_models == 7 + 8 + 2  # learned table-1 models + ablations + modalities
     # a second run reuses every cached model and result
     stamp = {p: p.stat().st_mtime_ns for p in (out / "models").glob("*.pt")}
     assert cli_main(args) == 0

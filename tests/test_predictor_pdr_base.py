@@ -176,7 +176,9 @@ def test_ablations_without_boxes_or_phone_use_the_internal_base(windows):
 
 def test_zero_start_is_deterministic(windows):
     torch.set_num_threads(1)
-    ck = _checkpoint(windows, base_kind="pdr")
+    # a randomly started output layer, so that noise samples differ (a zero-started
+    # untrained network returns its base whatever the noise)
+    ck = _checkpoint(windows, base_kind="pdr", zero_init_out=False)
     m = _gap_mask(len(windows))
     batch = InfillBatch(windows.layouts, m, windows.times, np.ones_like(m), windows.phone)
     a = PredictorInfiller(ck, camera=SYN_CAM, x_T="zero", seed=1).fill(batch).layouts
@@ -235,12 +237,12 @@ def test_pdr_reference_and_evaluate_use_each_windows_camera(windows):
 
 
 def test_size_scaled_residual(windows):
-    ck = _checkpoint(windows, base_kind="pdr", size_scale_px=80.0)
+    ck = _checkpoint(windows, base_kind="pdr", size_scale_px=80.0, gap_scale_frames=0.0)
     model = ck.model
     anchor = torch.tensor([[0, 0, 0, 40.0, 5], [0, 0, 0, 800.0, 5], [0, 0, 0, 1.0, 5],
                            [float("nan")] * 5])  # fmt: skip
     torch.testing.assert_close(model.size_factor(anchor), torch.tensor([0.5, 1.0, 0.05, 1.0]))
-    s = model._residual_scale(model.size_factor(anchor), 4)
+    s = model._residual_scale(model.size_factor(anchor), torch.ones(4, 50, dtype=torch.bool))
     assert s.shape == (4, 1, 5)
     torch.testing.assert_close(s[0, 0], torch.tensor([0.05, 0.05, 0.05, 0.05, 0.1]))
     assert _checkpoint(windows, size_scale_px=0.0).model.size_factor(anchor) is None  # off
@@ -250,7 +252,7 @@ def test_size_scaled_residual(windows):
     x = torch.randn(4, 50, 5)
     m = torch.as_tensor(_gap_mask(4))
     k = torch.tensor([0.5, 1.0, 0.05, 1.0])
-    target = (x - model.base(x, m)) / model._residual_scale(k, 4)
+    target = (x - model.base(x, m)) / model._residual_scale(k, m)
     model.denoise = lambda y, kk, memory: target  # noqa: ARG005
     zero = model.loss(x, m, torch.zeros(4, 50, len(ck.normalizer.channels)), size=k)
     other = model.loss(x, m, torch.zeros(4, 50, len(ck.normalizer.channels)))
@@ -286,3 +288,33 @@ def test_training_without_cameras_saves_the_internal_base(tmp_path):
           out=out, progress=False)  # fmt: skip
     ck = load_checkpoint(out)
     assert ck.config.base_kind == "internal" and not ck.model.pdr_base
+
+
+def test_a_given_base_replaces_the_windows_own_pdr_fill(windows):
+    """`fill_with_base` (the pipeline hands the dead reckoning of the whole track): cx, cy, h
+    of the hidden frames come from the given base where it is finite, the window's own PDR
+    fill elsewhere; w and depth stay internal."""
+    torch.set_num_threads(1)
+    ck = _checkpoint(windows, base_kind="pdr")
+    _zero_network(ck)
+    m = _gap_mask(len(windows))
+    batch = InfillBatch(windows.layouts, m, windows.times, np.ones_like(m), windows.phone)
+    filler = PredictorInfiller(ck, camera=SYN_CAM)
+    own = filler.fill(batch).layouts
+    given = windows.layouts + 3.0  # a different, finite base (true layouts shifted)
+    given[:, 42:] = np.nan  # not given there: the window's own fill
+    out = filler.fill_with_base(batch, given).layouts
+    pos = list(PDR_COMPONENTS)
+    gap = np.zeros_like(m)
+    gap[:, 12:30] = True
+    np.testing.assert_allclose(out[gap][:, pos], given[gap][:, pos], rtol=1e-4, atol=1e-2)
+    np.testing.assert_allclose(out[:, 42:], own[:, 42:], rtol=1e-5, atol=1e-3)
+    np.testing.assert_allclose(out[gap][:, [2, 4]], own[gap][:, [2, 4]], rtol=1e-5, atol=1e-3)
+    np.testing.assert_array_equal(out[m], windows.layouts[m])
+    with pytest.raises(ValueError, match="base of shape"):
+        filler.fill_with_base(batch, given[:, :10])
+    # an internal-base checkpoint ignores it
+    ck_int = _checkpoint(windows, base_kind="internal")
+    _zero_network(ck_int)
+    f_int = PredictorInfiller(ck_int, camera=SYN_CAM)
+    np.testing.assert_array_equal(f_int.fill_with_base(batch, given).layouts, f_int.fill(batch).layouts)

@@ -268,12 +268,27 @@ class SpanWindowInfiller(Infiller):
         inner: the fixed-length filler (e.g. `PredictorInfiller`, length = its model's T).
         length: its window length, frames.
         fallback: the filler for what `inner` cannot fill.
+        max_span: the longest span, frames, that goes to `inner` (default and at most
+            `length - 2`); longer ones go to `fallback`. Lower leaves more to the fallback.
+        base_from_fallback: when `inner` has `fill_with_base` (a PDR-base
+            `PredictorInfiller`), the fallback fills the whole rows first and each cut
+            window gets its part of that fill as the base (which then also serves the
+            frames left to the fallback, so it runs once).
     """
 
-    def __init__(self, inner: Infiller, length: int, fallback: Infiller | None = None) -> None:
+    def __init__(
+        self,
+        inner: Infiller,
+        length: int,
+        fallback: Infiller | None = None,
+        max_span: int | None = None,
+        base_from_fallback: bool = True,
+    ) -> None:
         if length < 3:
             raise ValueError(f"SpanWindowInfiller.length must be >= 3, got {length}")
         self.inner, self.length, self.fallback = inner, int(length), fallback
+        self.max_span = self.length - 2 if max_span is None else min(int(max_span), self.length - 2)
+        self.base_from_fallback = bool(base_from_fallback)
         self.name = getattr(inner, "name", "infiller")
 
     def fill(self, batch: InfillBatch) -> InfillResult:
@@ -281,10 +296,22 @@ class SpanWindowInfiller(Infiller):
         seen = batch.mask & batch.valid
         out = np.where(seen[..., None], batch.layouts, np.nan)
         spread = np.where(seen[..., None], 0.0, np.full((b, t, 5), np.nan))
-        if t <= self.length:
-            res = self.inner.fill(batch)
+        # the fallback's fill of the whole rows, first, where the inner filler takes a base
+        # (`fill_with_base`: a PDR-base checkpoint refines the dead reckoning of the whole
+        # track instead of redoing it from the few seen frames of its window)
+        fb = None
+        if self.fallback is not None and self.base_from_fallback and hasattr(self.inner, "fill_with_base"):
+            fb = self.fallback.fill(batch)
+
+        def inner(sub: InfillBatch, base: np.ndarray | None) -> InfillResult:
+            if base is None:
+                return self.inner.fill(sub)
+            return self.inner.fill_with_base(sub, base)  # type: ignore[attr-defined]
+
+        if t <= self.length and self.max_span >= self.length - 2:
+            res = inner(batch, None if fb is None else np.asarray(fb.layouts, np.float64))
             out, spread = self._merge(res, batch, out, spread, slice(None))
-            return self._fallback(batch, out, spread)
+            return self._fallback(batch, out, spread, fb)
         cuts: list[tuple[int, int, int, int, int]] = []  # (row, lo, hi, span_lo, span_hi)
         for i in range(b):
             v = np.flatnonzero(batch.valid[i])
@@ -295,7 +322,7 @@ class SpanWindowInfiller(Infiller):
             edges = np.flatnonzero(np.diff(np.r_[0, hid.astype(np.int8), 0]))
             for s0, s1 in zip(edges[::2], edges[1::2]):
                 span = s1 - s0
-                if span > self.length - 2:
+                if span > self.max_span:
                     continue
                 room = self.length - span
                 before = min(room // 2, s0)
@@ -306,6 +333,7 @@ class SpanWindowInfiller(Infiller):
             tl = self.length
             k = len(cuts)
             lay = np.full((k, tl, 5), np.nan)
+            base = None if fb is None else np.full((k, tl, 5), np.nan)
             mask = np.zeros((k, tl), bool)
             valid = np.zeros((k, tl), bool)
             times = np.zeros((k, tl))
@@ -313,20 +341,22 @@ class SpanWindowInfiller(Infiller):
             for j, (i, lo, hi, _, _) in enumerate(cuts):
                 m = hi - lo
                 lay[j, :m] = batch.layouts[i, lo:hi]
+                if base is not None:
+                    base[j, :m] = fb.layouts[i, lo:hi]  # type: ignore[union-attr]
                 mask[j, :m] = seen[i, lo:hi]
                 valid[j, :m] = True
                 times[j, :m] = batch.times[i, lo:hi]
                 times[j, m:] = batch.times[i, hi - 1]
                 if phone is not None:
                     phone[j, :m] = batch.phone[i, lo:hi]
-            res = self.inner.fill(InfillBatch(lay, mask, times, valid, phone, batch.image_size))
+            res = inner(InfillBatch(lay, mask, times, valid, phone, batch.image_size), base)
             r_lay = np.asarray(res.layouts, np.float64)
             r_sp = None if res.spread is None else np.asarray(res.spread, np.float64)
             for j, (i, lo, _, s0, s1) in enumerate(cuts):
                 out[i, s0:s1] = r_lay[j, s0 - lo : s1 - lo]
                 if r_sp is not None:
                     spread[i, s0:s1] = r_sp[j, s0 - lo : s1 - lo]
-        return self._fallback(batch, out, spread)
+        return self._fallback(batch, out, spread, fb)
 
     @staticmethod
     def _merge(
@@ -339,10 +369,12 @@ class SpanWindowInfiller(Infiller):
             spread = np.where(hidden, np.asarray(res.spread, np.float64), spread)
         return out, spread
 
-    def _fallback(self, batch: InfillBatch, out: F64, spread: F64) -> InfillResult:
+    def _fallback(
+        self, batch: InfillBatch, out: F64, spread: F64, res: InfillResult | None = None
+    ) -> InfillResult:
         todo = batch.valid & ~batch.mask & ~np.isfinite(out[..., :4]).all(axis=2)
         if self.fallback is not None and todo.any():
-            res = self.fallback.fill(batch)
+            res = res if res is not None else self.fallback.fill(batch)
             fb = np.asarray(res.layouts, np.float64)
             out = np.where(todo[..., None], fb, out)
             if res.spread is not None:
@@ -359,6 +391,7 @@ def load_infiller(
     checkpoint: str | Path | None = None,
     threads: int = 1,
     camera: Any = None,  # noqa: ANN401
+    model_max_span_s: float | None = 1.0,
 ) -> Infiller | None:
     """An infiller from its spec: none | linear | kalman | pdr | ltrajdiff | a checkpoint path.
 
@@ -370,7 +403,15 @@ def load_infiller(
     Learned fillers (ltrajdiff = the shipped weights in predictor/weights/, or a checkpoint
     file) are wrapped in `SpanWindowInfiller` with a fallback for gaps longer than the
     model's window, up to `max_gap_s` (pdr with a camera, else linear), and sample `samples`
-    times for the spread. They run on
+    times for the spread. The model fills hidden spans of up to `model_max_span_s` seconds
+    (None: all that fit its window with a seen frame each side), the fallback the longer
+    ones; a PDR-base checkpoint refines the fallback's fill of the whole track
+    (`SpanWindowInfiller.base_from_fallback`). Measured with the shipped checkpoint in the
+    pipeline (6 simulated campus val scenes, `--split val`; HOTA / MOTA / long-gap recall):
+    spans up to 4.8 s 0.605 / 0.799 / 0.458, up to 2 s 0.606 / 0.804 / 0.465, up to 1 s
+    0.606 / 0.805 / 0.466, PDR alone 0.606 / 0.805 / 0.468: over longer spans the 5-s
+    window sees fewer seen frames than PDR over the whole track does, and the network adds
+    nothing the dead reckoning has not already got. They run on
     `threads` torch threads (default 1: the pipeline's batches are a few windows per frame,
     where more threads only add synchronisation; measured on 2 busy cores, one call of 2
     windows x 4 samples took 27 ms on 1 thread and 2.6-5 s on 2).
@@ -405,6 +446,11 @@ def load_infiller(
     except (RuntimeError, EOFError, OSError, KeyError) as exc:  # torch's unpickling errors
         raise ValueError(f"{path}: not a readable predictor checkpoint ({exc})") from exc
     length = int(inner.cfg.length)
+    max_span = (
+        None
+        if model_max_span_s is None
+        else max(1, int(round(model_max_span_s * inner.ckpt.window.frame_rate_hz)))
+    )
     # spans longer than the model's window: phone dead reckoning where there is a camera
     # (it is linear itself without a phone), else linear
     fallback = (
@@ -412,7 +458,7 @@ def load_infiller(
         if camera is not None
         else LinearInfiller(max_gap_s=max_gap_s)
     )
-    return SpanWindowInfiller(inner, length, fallback)
+    return SpanWindowInfiller(inner, length, fallback, max_span=max_span)
 
 
 # ----------------------------------------------------------------------------- pipeline
