@@ -297,7 +297,9 @@ def test_span_window_infiller_routes_long_spans_and_hands_the_fallback_fill_as_b
     assert (res.layouts[0, 100:105] == -1).all()
     np.testing.assert_allclose(res.layouts[0, 150:170], lay[0, 150:170], atol=1e-9)
     # short rows (t <= length) are routed the same way when max_span is lowered
-    short = InfillBatch(lay[:, 140:180], mask[:, 140:180], x[None, 140:180] / 10, np.ones((1, 40), bool))
+    short = InfillBatch(
+        lay[:, 140:180], mask[:, 140:180], x[None, 140:180] / 10, np.ones((1, 40), bool)
+    )
     r2 = SpanWindowInfiller(inner, 50, fallback=fb, max_span=10).fill(short)
     np.testing.assert_allclose(r2.layouts[0, 10:30], lay[0, 150:170], atol=1e-9)
     # a filler that takes a base gets the fallback's fill of the whole row, cut to its window

@@ -317,4 +317,6 @@ def test_a_given_base_replaces_the_windows_own_pdr_fill(windows):
     ck_int = _checkpoint(windows, base_kind="internal")
     _zero_network(ck_int)
     f_int = PredictorInfiller(ck_int, camera=SYN_CAM)
-    np.testing.assert_array_equal(f_int.fill_with_base(batch, given).layouts, f_int.fill(batch).layouts)
+    np.testing.assert_array_equal(
+        f_int.fill_with_base(batch, given).layouts, f_int.fill(batch).layouts
+    )

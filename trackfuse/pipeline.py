@@ -300,7 +300,11 @@ class SpanWindowInfiller(Infiller):
         # (`fill_with_base`: a PDR-base checkpoint refines the dead reckoning of the whole
         # track instead of redoing it from the few seen frames of its window)
         fb = None
-        if self.fallback is not None and self.base_from_fallback and hasattr(self.inner, "fill_with_base"):
+        if (
+            self.fallback is not None
+            and self.base_from_fallback
+            and hasattr(self.inner, "fill_with_base")
+        ):
             fb = self.fallback.fill(batch)
 
         def inner(sub: InfillBatch, base: np.ndarray | None) -> InfillResult:
