@@ -99,3 +99,16 @@ def test_demo_runs_all_rows_with_a_checkpoint(checkpoint: Path, tmp_path: Path) 
     ]  # fmt: skip
     assert not any(r.get("skipped") for r in rows)
     assert (out / "comparison.png").stat().st_size > 1000
+
+
+def test_load_infiller_samples_with_two_ddim_steps_unless_told(checkpoint: Path) -> None:
+    """y_0-predicting checkpoints (the shipped kind) sample with DDIM 2 in the pipeline by
+    default; `steps` overrides; a step count below 1 is refused before anything loads."""
+
+    def n_steps(inf: SpanWindowInfiller) -> int:
+        return len(inf.inner.scheduler.timesteps)  # type: ignore[attr-defined]
+
+    assert n_steps(load_infiller(str(checkpoint))) == 2
+    assert n_steps(load_infiller(str(checkpoint), steps=5)) == 5
+    with pytest.raises(ValueError, match="steps must be >= 1"):
+        load_infiller(str(checkpoint), steps=0)

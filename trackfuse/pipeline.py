@@ -396,6 +396,7 @@ def load_infiller(
     threads: int = 1,
     camera: Any = None,  # noqa: ANN401
     model_max_span_s: float | None = 1.0,
+    steps: int | None = None,
 ) -> Infiller | None:
     """An infiller from its spec: none | linear | kalman | pdr | ltrajdiff | a checkpoint path.
 
@@ -415,7 +416,17 @@ def load_infiller(
     spans up to 4.8 s 0.605 / 0.799 / 0.458, up to 2 s 0.606 / 0.804 / 0.465, up to 1 s
     0.606 / 0.805 / 0.466, PDR alone 0.606 / 0.805 / 0.468: over longer spans the 5-s
     window sees fewer seen frames than PDR over the whole track does, and the network adds
-    nothing the dead reckoning has not already got. They run on
+    nothing the dead reckoning has not already got. Diffusion checkpoints sample with DDIM
+    `steps` steps (None: 2 for checkpoints that predict y_0, as the shipped one does, 5 for
+    noise-predicting ones). Measured with the shipped checkpoint, 4 samples, random masks
+    (MSE-T px² / IoU-D, val then test windows of runs/corpus; ms per 32 windows on one
+    thread): DDIM 5 377 / 0.919 and 704 / 0.922, 237-243 ms; DDIM 2 387 / 0.921 and 681 /
+    0.924, 125 ms; DDIM 1 385 / 0.923 and 692 / 0.924, 84-101 ms: level within the 2 % the
+    step counts scatter by, and in the pipeline the same HOTA / IDF1 / IDSW on the demo scene
+    and the nine campus test scenes at 117 instead of 81 frames/s (demo, `--no-video`).
+    Two steps, not one, keep a refinement step (one DDIM step is a single y_0 regression from
+    noise). The samples' spread is narrower than the error at any step count (val: mean
+    |error| of cx 4.4 px against a spread of 0.4-0.7 px). They run on
     `threads` torch threads (default 1: the pipeline's batches are a few windows per frame,
     where more threads only add synchronisation; measured on 2 busy cores, one call of 2
     windows x 4 samples took 27 ms on 1 thread and 2.6-5 s on 2).
@@ -442,11 +453,19 @@ def load_infiller(
             )
     if not path.is_file():
         raise FileNotFoundError(f"{path}: predictor checkpoint not found")
+    from trackfuse.predictor.checkpoint import load_checkpoint
     from trackfuse.predictor.infiller import LTrajDiffInfiller, PredictorInfiller
+
+    if steps is not None and int(steps) < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
 
     cls = LTrajDiffInfiller if name.lower() == "ltrajdiff" else PredictorInfiller
     try:
-        inner = cls(path, samples=samples, seed=seed, threads=threads, camera=camera)
+        ckpt = load_checkpoint(path)
+        y0 = getattr(ckpt.config, "prediction_type", "sample") == "sample"
+        n_steps = int(steps) if steps is not None else (2 if y0 else 5)
+        inner = cls(ckpt, samples=samples, seed=seed, threads=threads, camera=camera,
+                    steps=n_steps)  # fmt: skip
     except (RuntimeError, EOFError, OSError, KeyError) as exc:  # torch's unpickling errors
         raise ValueError(f"{path}: not a readable predictor checkpoint ({exc})") from exc
     length = int(inner.cfg.length)
