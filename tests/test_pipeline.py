@@ -313,6 +313,49 @@ def test_span_window_infiller_routes_long_spans_and_hands_the_fallback_fill_as_b
     assert off.bases == [] and (r4.layouts[0, 100:105] == -1).all()
 
 
+class WithSpread(Infiller):
+    """Wraps a filler and gives its hidden frames a constant spread (None: no spread)."""
+
+    def __init__(self, inner: Infiller, value: float | None) -> None:
+        self.inner, self.value, self.name = inner, value, "with-spread"
+
+    def _out(self, batch: InfillBatch, res: InfillResult) -> InfillResult:
+        if self.value is None:
+            return InfillResult(res.layouts)
+        sp = np.where(batch.mask[..., None], 0.0, np.full(res.layouts.shape, self.value))
+        return InfillResult(res.layouts, sp)
+
+    def fill(self, batch: InfillBatch) -> InfillResult:
+        return self._out(batch, self.inner.fill(batch))
+
+    def fill_with_base(self, batch: InfillBatch, base: np.ndarray) -> InfillResult:
+        return self._out(batch, self.inner.fill_with_base(batch, base))  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize(("inner_spread", "expected"), [(1.5, 2.5), (None, 2.0)])
+def test_a_base_taking_filler_reports_the_base_spread_too(
+    inner_spread: float | None, expected: float
+) -> None:
+    """Frames a PDR-base model fills carry sqrt(its spread² + the base's spread²) (the
+    base's alone when it gives none); frames the fallback fills keep the fallback's."""
+    t = 120
+    x = np.arange(t, dtype=float)
+    lay = np.stack([10 + 2 * x, 50 + x, 20 + 0 * x, 40 + 0 * x, 5 + 0 * x], axis=1)[None]
+    mask = np.ones((1, t), bool)
+    mask[0, 40:45] = False  # to the inner filler
+    mask[0, 80:100] = False  # over max_span: the fallback
+    batch = InfillBatch(lay, mask, x[None] / 10, np.ones((1, t), bool))
+    fb = WithSpread(LinearInfiller(max_gap_s=100.0), 2.0)
+    res = SpanWindowInfiller(WithSpread(TakesBase(), inner_spread), 50, fb, max_span=10).fill(batch)
+    np.testing.assert_allclose(res.spread[0, 40:45], expected)
+    np.testing.assert_allclose(res.spread[0, 80:100], 2.0)
+    assert (res.spread[0, mask[0]] == 0).all()
+    # without a base the inner filler's own spread stands
+    plain = SpanWindowInfiller(WithSpread(TakesBase(), 1.5), 50, fb, max_span=10,
+                               base_from_fallback=False).fill(batch)  # fmt: skip
+    np.testing.assert_allclose(plain.spread[0, 40:45], 1.5)
+
+
 def test_load_infiller_specs_and_bad_checkpoints(tmp_path: Path) -> None:
     assert load_infiller("none") is None
     assert isinstance(load_infiller("linear"), LinearInfiller)
@@ -486,3 +529,14 @@ def test_stitching_puts_a_track_into_a_hidden_span_of_an_older_one() -> None:
     f3 = np.arange(5, 15)
     both = pipe._stitch([head, _hand_track(3, f3, np.ones(10, bool), "p1")])
     assert sorted(t.track_id for t in both) == [1, 3]
+
+
+def test_spread_calibration_benchmark_scores_predicted_boxes(scene_dir: Path) -> None:
+    """benchmarks.spread_calibration: |cx error| / spread of predicted boxes matched to the
+    ground truth, finite and positive, split by the distance from a detection."""
+    from benchmarks.spread_calibration import ratios
+
+    r = ratios(scene_dir, "pdr", 5)
+    both = np.asarray(r["near"] + r["far"])
+    assert len(both) > 0 and np.isfinite(both).all() and (both >= 0).all()
+    assert len(r["near"]) > 0  # PDR fills short gaps too

@@ -315,7 +315,7 @@ class SpanWindowInfiller(Infiller):
         if t <= self.length and self.max_span >= self.length - 2:
             res = inner(batch, None if fb is None else np.asarray(fb.layouts, np.float64))
             out, spread = self._merge(res, batch, out, spread, slice(None))
-            return self._fallback(batch, out, spread, fb)
+            return self._fallback(batch, out, self._base_spread(batch, out, spread, fb), fb)
         cuts: list[tuple[int, int, int, int, int]] = []  # (row, lo, hi, span_lo, span_hi)
         for i in range(b):
             v = np.flatnonzero(batch.valid[i])
@@ -360,7 +360,26 @@ class SpanWindowInfiller(Infiller):
                 out[i, s0:s1] = r_lay[j, s0 - lo : s1 - lo]
                 if r_sp is not None:
                     spread[i, s0:s1] = r_sp[j, s0 - lo : s1 - lo]
-        return self._fallback(batch, out, spread, fb)
+        return self._fallback(batch, out, self._base_spread(batch, out, spread, fb), fb)
+
+    @staticmethod
+    def _base_spread(batch: InfillBatch, out: F64, spread: F64, fb: InfillResult | None) -> F64:
+        """Spread of the frames a base-taking inner filler filled: sqrt(samples' spread² +
+        base spread²), the base's alone where the inner gave none (one sample). The model
+        refines the dead reckoning and is about as accurate as it (shipped checkpoint, test
+        windows: MSE-T 691 against PDR's 690 px²), so the base's uncertainty still applies;
+        the samples' own spread is far narrower than their error. In the tracker (shipped
+        checkpoint, 3 simulated campus test scenes, predicted boxes within 5 frames of a
+        detection matched to ground truth at IoU 0.3), median |cx error| / cx spread went
+        from 74 with the samples' spread alone to 0.63 (a calibrated Gaussian gives 0.67);
+        PDR's own frames 0.29, on the safe side by design (`trackfuse.bridge`)."""
+        if fb is None or fb.spread is None:
+            return spread
+        fbs = np.asarray(fb.spread, np.float64)
+        filled = batch.valid & ~batch.mask & np.isfinite(out[..., :4]).all(axis=2)
+        use = filled[..., None] & np.isfinite(fbs)
+        comb = np.sqrt(np.where(np.isfinite(spread), spread, 0.0) ** 2 + fbs**2)
+        return np.where(use, comb, spread)
 
     @staticmethod
     def _merge(
