@@ -24,6 +24,7 @@ Decisions (see the report / README):
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -257,6 +258,61 @@ def subsample_step(frame_rate_hz: float, target_hz: float) -> int:
     return step
 
 
+def is_rate_multiple(frame_rate_hz: float, target_hz: float) -> bool:
+    """True when `subsample_step` can bring `frame_rate_hz` to `target_hz` by a frame step."""
+    try:
+        subsample_step(frame_rate_hz, target_hz)
+    except ValueError:
+        return False
+    return True
+
+
+def resample_track(
+    frames: NDArray[np.int64],
+    times: F64,
+    layouts: F64,
+    seen: NDArray[np.bool_],
+    rate_hz: float,
+) -> tuple[NDArray[np.int64], F64, F64, NDArray[np.bool_], NDArray[np.int64]]:
+    """One person's rows at any frame rate, put on a `rate_hz` time grid.
+
+    For sequences whose rate is not an integer multiple of the model's (MOT17's 14 and 25 Hz,
+    2.5 Hz pedestrian benchmarks): grid times k / rate_hz (seconds on the sequence's clock)
+    from the first to the last row; each grid frame lies between two rows (or on one) and
+    takes their layouts linearly in time. A grid frame between two rows that are not
+    consecutive frames (the person was out of view) is dropped, so windows still never
+    straddle a gap. A grid frame counts as seen only when both rows around it were seen.
+
+    Args:
+        frames: (F,) the person's frame numbers, increasing; times: (F,) their seconds,
+            increasing; layouts: (F, 5); seen: (F,) bool.
+        rate_hz: the model's frame rate.
+
+    Returns:
+        (grid numbers k (G,), consecutive where the grid is unbroken; times (G,); layouts
+        (G, 5); seen (G,); index of the nearest row (G,), for the phone sample and the
+        frame number to report).
+    """
+    f = np.asarray(frames, np.int64)
+    tm = np.asarray(times, float)
+    if len(f) == 0:
+        e = np.zeros(0, np.int64)
+        return e, np.zeros(0), np.zeros((0, 5)), np.zeros(0, bool), e
+    eps = 1e-6
+    k = np.arange(math.ceil(tm[0] * rate_hz - eps), math.floor(tm[-1] * rate_hz + eps) + 1)
+    tg = k / rate_hz
+    i = np.clip(np.searchsorted(tm, tg + eps / rate_hz, side="right") - 1, 0, len(f) - 1)
+    j = np.minimum(i + 1, len(f) - 1)
+    span = tm[j] - tm[i]
+    w = np.where(span > 0, np.clip((tg - tm[i]) / np.where(span > 0, span, 1.0), 0.0, 1.0), 0.0)
+    on_row = w <= eps
+    ok = on_row | (f[j] - f[i] == 1)
+    lay = (1 - w)[:, None] * layouts[i] + w[:, None] * layouts[j]
+    sn = np.where(on_row, seen[i], seen[i] & seen[j])
+    near = np.where(w < 0.5, i, j)
+    return k[ok], tg[ok], lay[ok], sn[ok], near[ok]
+
+
 def cut_windows(
     frames: NDArray[np.int64],
     layouts: F64,
@@ -371,7 +427,18 @@ def windows_from_sequence(path: str | Path, cfg: WindowConfig) -> Windows:
     series = seq.phone_series()
     if series is None:
         raise FileNotFoundError(f"{path}: no phone data (phones/imu.csv, phones/wifi.csv)")
-    step = subsample_step(float(seq.info.frame_rate), cfg.frame_rate_hz)
+    rate = float(seq.info.frame_rate)
+    resample = not is_rate_multiple(rate, cfg.frame_rate_hz) and math.isfinite(rate) and rate > 0
+    if resample:
+        warnings.warn(
+            f"{path}: {rate:g} Hz is not an integer multiple of the model's "
+            f"{cfg.frame_rate_hz:g} Hz; its tracks are resampled onto a {cfg.frame_rate_hz:g} Hz "
+            "grid (layouts linear in time, phone samples from the nearest frame)",
+            stacklevel=2,
+        )
+        step = 1
+    else:
+        step = subsample_step(rate, cfg.frame_rate_hz)  # a clear error for a bad rate
     gt = seq.gt
     frames_all = np.asarray(gt.frames, dtype=np.int64)
     ids_all = np.asarray(gt.ids, dtype=np.int64)
@@ -394,23 +461,32 @@ def windows_from_sequence(path: str | Path, cfg: WindowConfig) -> Windows:
         cxcywh = tlwh_to_cxcywh(np.asarray(gt.tlwh, float)[rows])
         depth = seq.gt_depth.lookup(frames, np.full(len(frames), int(person)))
         vis = np.asarray(gt.visibility, float)[rows]
+        lay = np.concatenate([cxcywh, depth[:, None]], axis=1)
+        cam = vis >= cfg.min_visibility
         k = frames - 1
+        times = series.times[k]
+        model_frames = (frames - frames[0]) // step + frames[0]  # consecutive at model rate
+        if resample:
+            model_frames, times, lay, cam, near = resample_track(
+                frames, times, lay, cam, cfg.frame_rate_hz
+            )
+            frames, k = frames[near], k[near]
         p = phone_ids.index(str(phone_id))
         phone = phone_features(series.imu[k, p], series.ftm[k, p], series.rssi[k, p], cfg.channels)
         tracks.append(
             {
                 "person": int(person),
-                "frames": (frames - frames[0]) // step + frames[0],  # consecutive at model rate
+                "frames": model_frames,
                 "raw_frames": frames,
-                "layouts": np.concatenate([cxcywh, depth[:, None]], axis=1),
-                "camera": vis >= cfg.min_visibility,
+                "layouts": lay,
+                "camera": cam,
                 "phone": phone,
-                "times": series.times[k],
+                "times": times,
             }
         )
     size = (float(seq.info.im_width), float(seq.info.im_height))
     w = windows_from_tracks(tracks, cfg, scene_name=name, image_size=size, camera=seq.camera)
-    if step != 1 and len(w):  # report start frames in the sequence's own numbering
+    if (step != 1 or resample) and len(w):  # start frames in the sequence's own numbering
         starts = w.start
         lut = {}
         for tr in tracks:

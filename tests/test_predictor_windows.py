@@ -73,15 +73,20 @@ def test_mixed_frame_rates_and_short_sequences(tmp_path) -> None:
     w = windows_from_sequence(s30, WindowConfig())
     np.testing.assert_allclose(np.diff(w.times, axis=1), 0.1, atol=1e-9)  # every 3rd frame
     assert w.start[1] - w.start[0] == 30  # start frames in the sequence's own numbering
-    s25 = write_synthetic_sequence(tmp_path / "s25", n_people=2, frames=100, frame_rate_hz=25.0)
-    with pytest.raises(ValueError, match="25 Hz is not an integer multiple"):
-        windows_from_sequence(s25, WindowConfig())
+    s25 = write_synthetic_sequence(tmp_path / "s25", n_people=2, frames=300, frame_rate_hz=25.0)
+    with pytest.warns(UserWarning, match="25 Hz is not an integer multiple.*resampled"):
+        w25 = windows_from_sequence(s25, WindowConfig())
+    assert len(w25) > 0
+    np.testing.assert_allclose(np.diff(w25.times, axis=1), 0.1, atol=1e-9)  # the model's grid
+    assert np.isfinite(w25.layouts).all() and np.isfinite(w25.phone).any()
+    assert w25.start.max() <= 300  # start frames in the 25-Hz numbering
     short = write_synthetic_sequence(tmp_path / "short", n_people=2, frames=30)
     assert len(windows_from_sequence(short, WindowConfig())) == 0
     with pytest.raises(ValueError, match="no window of 50 frames"):
         load_windows(short, WindowConfig())
-    with pytest.raises(ValueError, match="25 Hz"):  # a mixed-rate data set is refused whole
-        load_windows(tmp_path, WindowConfig())
+    with pytest.warns(UserWarning, match="s25"):  # a mixed-rate data set: each on the grid
+        mixed = load_windows(tmp_path, WindowConfig())
+    assert len(mixed) == len(w) + len(w25)
     import shutil
 
     shutil.rmtree(s25)
@@ -157,3 +162,26 @@ def test_normalizer_phone_nan_and_roundtrip() -> None:
     assert sub.phone_mean.shape == (2,)
     with pytest.raises(ValueError, match="positive"):
         Normalizer(np.array([1, 1, 1, 1, 0.0]), np.zeros(1), np.ones(1), ("acc_x",))
+
+
+def test_resample_track_interpolates_in_time_and_keeps_gaps() -> None:
+    """25 Hz rows -> a 10 Hz grid: layouts linear in time, grid frames inside an out-of-view
+    gap dropped, a grid frame next to a hidden row hidden; nearest rows for the phone."""
+    from trackfuse.predictor.windows import resample_track
+
+    frames = np.r_[1:51, 76:101]  # 2 s, a 1-s gap, 1 s
+    times = (frames - 1) / 25.0
+    lay = np.stack([10 * times, 5 + 0 * times, 20 + times, 40 + 0 * times, 8 - times], axis=1)
+    seen = np.ones(len(frames), bool)
+    seen[10] = False  # frame 11, t = 0.4 s exactly a grid time; and around it
+    k, tg, out, sn, near = resample_track(frames, times, lay, seen, 10.0)
+    assert k[0] == 0 and tg[0] == 0.0
+    np.testing.assert_allclose(out[:, 0], 10 * tg, atol=1e-9)  # linear in time
+    np.testing.assert_allclose(out[:, 4], 8 - tg, atol=1e-9)
+    # grid times in the gap (frames 51-75: t in (1.96, 3.0)) are absent; both sides kept
+    assert not ((tg > 1.96 + 1e-9) & (tg < 3.0 - 1e-9)).any()
+    assert np.isclose(tg, 1.9).any() and np.isclose(tg, 3.0).any()
+    assert (np.diff(k)[tg[1:] <= 1.96] == 1).all()  # consecutive within a run
+    assert not sn[np.isclose(tg, 0.4)].any()  # on the hidden row itself
+    assert sn[np.isclose(tg, 0.5)].all()  # between frames 13 and 14, both seen
+    np.testing.assert_allclose(times[near], tg, atol=0.5 / 25 + 1e-9)  # nearest row
