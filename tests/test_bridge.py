@@ -341,3 +341,21 @@ def test_kalman_fallback_fills_interior_gaps_like_the_kalman_filler() -> None:
     assert not np.allclose(out[inner], lin[inner])
     with pytest.raises(ValueError, match="fallback"):
         PhoneBridgeInfiller(fallback="spline")
+
+
+def test_row_nanmedian_is_numpys_nanmedian() -> None:
+    """The bridge's fast per-row median equals np.nanmedian(axis=1) exactly, all-NaN rows
+    and infinities included."""
+    import warnings
+
+    from trackfuse.bridge import _row_nanmedian
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        a = rng.normal(size=(rng.integers(1, 30), rng.integers(1, 50)))
+        a[rng.random(a.shape) < rng.random()] = np.nan
+        a[rng.random(a.shape) < 0.02] = np.inf
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ref = np.nanmedian(a, axis=1)
+        np.testing.assert_array_equal(_row_nanmedian(a), ref)

@@ -99,6 +99,20 @@ def _pitch(camera: CameraModel) -> float:
     return 0.0 if p is None else float(np.deg2rad(p))
 
 
+def _row_nanmedian(a: F64) -> F64:
+    """np.nanmedian(a, axis=1) for (B, T), NaN for all-NaN rows, without its per-row
+    masked-array path (a tenth of the PDR fill's time on small batches): the sorted row's
+    middle value, or the mean of its two middle values."""
+    a = np.asarray(a, np.float64)
+    n = (~np.isnan(a)).sum(axis=1)
+    s = np.sort(a, axis=1)  # NaN last, as numpy sorts
+    r = np.arange(a.shape[0])
+    lo, hi = np.maximum((n - 1) // 2, 0), np.maximum(n // 2, 0)
+    with np.errstate(invalid="ignore"):
+        out = (s[r, lo] + s[r, hi]) / 2.0
+    return np.where(n > 0, out, np.nan)
+
+
 def foot_to_ground(u: F64, v: F64, camera: CameraModel) -> tuple[F64, F64, F64]:
     """Image points on the ground (feet) -> ground-plane positions.
 
@@ -359,7 +373,7 @@ class PhoneBridgeInfiller(Infiller):
         # the time, so this is a gyroscope in other units, not a person.
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # rows without any rate
-            typical = np.nanmedian(np.where(batch.valid, np.abs(rate), np.nan), axis=1)
+            typical = _row_nanmedian(np.where(batch.valid, np.abs(rate), np.nan))
         rate_bad |= batch.valid & (typical > self.max_median_yaw_rate_rps)[:, None]
         rate_ok = np.isfinite(rate) & batch.valid & ~rate_bad
         if not rate_ok.any():
@@ -526,8 +540,8 @@ class PhoneBridgeInfiller(Infiller):
         # Metric size and depth ratio: median of each side, interpolated in time.
         def side_lerp(name: str) -> F64:
             v = st[name][r2, idx]
-            vb = np.nanmedian(np.where(before, v, np.nan), axis=1)[:, None]
-            va = np.nanmedian(np.where(after, v, np.nan), axis=1)[:, None]
+            vb = _row_nanmedian(np.where(before, v, np.nan))[:, None]
+            va = _row_nanmedian(np.where(after, v, np.nan))[:, None]
             return vb + w * (va - vb)
 
         with np.errstate(invalid="ignore"), warnings.catch_warnings():
@@ -640,7 +654,7 @@ class PhoneBridgeInfiller(Infiller):
             warnings.simplefilter("ignore", RuntimeWarning)  # rows without recent frames
             size = [
                 np.broadcast_to(
-                    np.nanmedian(np.where(recent, flip(st[n])[rows], np.nan), axis=1)[:, None],
+                    _row_nanmedian(np.where(recent, flip(st[n])[rows], np.nan))[:, None],
                     path.shape,
                 )
                 for n in ("height", "width", "ratio")
