@@ -15,8 +15,10 @@ Decisions (see the report / README):
   RMS mask drawn per iteration; `camera` (the true visibility) is kept for evaluation on real
   occlusions.
 - Frame rate: windows are cut at `WindowConfig.frame_rate_hz`. A sequence at an integer multiple
-  of it is subsampled (30 Hz -> every 3rd frame for 10 Hz); any other rate is refused with a
-  clear error rather than silently changing the model's time step.
+  of it is subsampled (30 Hz -> every 3rd frame for 10 Hz); any other rate (MOT17's 14 and 25
+  Hz, 2.5 Hz pedestrian benchmarks) is resampled onto the model's grid (`resample_track`:
+  layouts linear in time, phone samples from the nearest frame) with a warning naming the
+  folder, so the model's time step never changes silently.
 - A sequence shorter than T yields no window (not an error): `windows_from_sequence` returns an
   empty `Windows`; `load_windows` raises when a whole data set yields none.
 """
@@ -45,7 +47,8 @@ class WindowConfig:
         length: frames per window T (2..1000).
         stride: frames between window starts (1..length); smaller gives more, more correlated
             windows.
-        frame_rate_hz: the model's frame rate; sequences at an integer multiple are subsampled.
+        frame_rate_hz: the model's frame rate; sequences at an integer multiple are subsampled,
+            others resampled onto its grid (`resample_track`).
         channels: phone channels kept, in this order (subset of PHONE_CHANNELS).
         min_visibility: gt visibility at or above which a frame counts as seen by the camera.
     """
@@ -411,7 +414,8 @@ def windows_from_sequence(path: str | Path, cfg: WindowConfig) -> Windows:
 
     Only people who own a phone (owners.csv) give windows, since the phone signal is an input.
     Raises FileNotFoundError / ValueError with the folder named when gt, depth or phones are
-    absent or the frame rate does not fit.
+    absent or the frame rate is not a positive number (other rates are resampled, with a
+    warning).
     """
     from trackfuse.boxes import tlwh_to_cxcywh
     from trackfuse.datasets import Sequence as Seq  # local: the reader is another module

@@ -3,7 +3,8 @@
 `trackfuse experiments recovery --out DIR` runs every configuration (rows) on
 
 - the simulated test corpus (campus, street, crowd; split "test" seeds), and
-- real pedestrian motion: MOT17 ground truth (../shared/data/MOT17) subsampled to 10 Hz, with
+- real pedestrian motion: MOT17 ground truth (../shared/data/MOT17) subsampled by an integer
+  frame step to about 10 Hz (MOT17-05 stays at 14 Hz, MOT17-13 at 12.5 Hz), with
   detections derived from it (dropped where visibility < `min_visibility`, plus long synthetic
   occlusions: each person loses every detection for one 1.5-4 s span), and phone signals
   synthesised from the ground-truth trajectories by the simulator's sensor models
