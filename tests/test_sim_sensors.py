@@ -219,3 +219,24 @@ def test_bad_receiver_and_config():
         SensorConfig(step_freq_hz=(2.5, 1.5))
     with pytest.raises(ValueError, match="holding_probs"):
         SensorConfig(holding_probs=(0.5, 0.5, 0.5))
+
+
+@pytest.mark.parametrize("offset", [90.0, -37.0])
+def test_north_offset_turns_only_the_compass_channels(offset):
+    """`north_offset_deg` turns the phones' north: the quaternion's yaw moves by -offset and
+    the magnetometer changes; accelerometer, gyroscope, gravity, linear acceleration, FTM
+    and RSSI stay bit-identical (the offset draws no random numbers)."""
+    t, xy = circle_walk(30.0)
+    ref = synthesize_phone(t, xy, np.zeros(2), np.random.default_rng(5), SensorConfig())
+    off = synthesize_phone(t, xy, np.zeros(2), np.random.default_rng(5),
+                           SensorConfig(north_offset_deg=offset))  # fmt: skip
+    for ch in (ACC, GYR, GRAV, LIN):
+        np.testing.assert_array_equal(off.imu[:, ch], ref.imu[:, ch])
+    np.testing.assert_array_equal(off.ftm_range, ref.ftm_range)
+    np.testing.assert_array_equal(off.rssi, ref.rssi)
+    assert not np.allclose(off.imu[:, MAG], ref.imu[:, MAG], atol=1.0)
+    # the same orientation seen from a north turned by `offset`: R' = Rz(-offset) R
+    turned = Rotation.from_euler("z", -offset, degrees=True) * world_rotations(ref.imu)
+    np.testing.assert_allclose(
+        np.abs((world_rotations(off.imu).inv() * turned).magnitude()), 0.0, atol=1e-6
+    )

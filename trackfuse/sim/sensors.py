@@ -27,6 +27,8 @@ IMU model
   gyroscope = body angular rate from consecutive orientations + bias + noise; magnetometer =
   R^T earth_field + hard-iron bias + noise; quaternion (w, x, y, z) = the orientation with a
   slowly wandering heading error (as a phone's fusion filter has), sign-continuous in time.
+  Both are relative to the phones' north, which is the world's +y turned by
+  `north_offset_deg` (counter-clockwise seen from above; default 0: the world's north).
 
 Wi-Fi model (receiver at the camera, measurements at `ftm_rate_hz` with timing jitter)
 - FTM range = true 3-D range (receiver height vs phone height) + N(0, ftm_sigma_m) + a
@@ -88,6 +90,9 @@ class SensorConfig:
     grav_noise_mps2: float = field(default=0.02, metadata=_bounded(0.0, 5.0))
     heading_error_deg: float = field(default=3.0, metadata=_bounded(0.0, 90.0))
     earth_field_ut: tuple[float, float, float] = (0.0, 22.0, -40.0)
+    # the phones' (magnetic) north: world +y turned by this angle about up; magnetometer and
+    # orientation quaternion are relative to it, every other channel is unchanged
+    north_offset_deg: float = field(default=0.0, metadata=_bounded(-360.0, 360.0))
     phone_height_m: float = field(default=1.1, metadata=_bounded(0.0, 3.0))
     receiver_height_m: float = field(default=1.5, metadata=_bounded(0.0, 50.0))
     ftm_rate_hz: float = field(default=3.0, metadata=_bounded(0.1, 100.0))
@@ -327,7 +332,11 @@ def _imu(kin: Kinematics, rng: np.random.Generator, config: SensorConfig) -> tup
         omega = np.concatenate([omega, omega[-1:]], 0)
     else:
         omega = np.zeros((1, 3))
-    mag = r_world.apply(np.asarray(config.earth_field_ut, dtype=float), inverse=True)
+    # phone -> the phones' reference frame (east, north, up of a north turned by the offset)
+    r_ref = r_world
+    if config.north_offset_deg != 0.0:
+        r_ref = _rz(np.full(m, -np.radians(config.north_offset_deg))) * r_world
+    mag = r_ref.apply(np.asarray(config.earth_field_ut, dtype=float), inverse=True)
     acc_bias = rng.normal(0, config.acc_bias_mps2, 3)
     gyr_bias = rng.normal(0, config.gyr_bias_rps, 3)
     mag_bias = rng.normal(0, config.mag_bias_ut, 3)
@@ -337,7 +346,7 @@ def _imu(kin: Kinematics, rng: np.random.Generator, config: SensorConfig) -> tup
     grav_out = grav + rng.normal(0, config.grav_noise_mps2, (m, 3))
     lin_out = lin + rng.normal(0, config.acc_noise_mps2, (m, 3))
     yaw_err = _ar1_uniform(rng, m, dt, np.radians(config.heading_error_deg), 10.0)
-    quat_xyzw = (_rz(yaw_err) * r_world).as_quat()
+    quat_xyzw = (_rz(yaw_err) * r_ref).as_quat()
     quat = quat_xyzw[:, [3, 0, 1, 2]]
     # Sign continuity: flip where consecutive quaternions point to opposite hemispheres.
     flips = np.concatenate([[quat[0, 0] < 0], (quat[1:] * quat[:-1]).sum(-1) < 0])
