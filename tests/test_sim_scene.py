@@ -244,3 +244,31 @@ def test_corpus_splits_have_disjoint_seeds(tmp_path):
         tmp_path, "test", 1, frames=8, presets=["crowd"], progress=False
     )  # other frames
     assert ds.Sequence.open(folders[0]).info.seq_length == 8
+
+
+def test_random_north_corpus_turns_only_the_compass(tmp_path) -> None:
+    """`random_north` (simulate-corpus --random-north): the same scene but for the
+    magnetometer and quaternion columns; a plain scene in the folder is not reused."""
+    from trackfuse.channels import MAG, QUAT
+    from trackfuse.sim.corpus import north_offset_deg
+
+    plain = simulate_corpus(tmp_path / "a", "test", 1, frames=20, presets=["campus"],
+                            progress=False)[0]  # fmt: skip
+    turned = simulate_corpus(tmp_path / "b", "test", 1, frames=20, presets=["campus"],
+                             progress=False, random_north=True)[0]  # fmt: skip
+    for name in ("gt/gt.txt", "det/det.txt", "phones/wifi.csv"):
+        assert (plain / name).read_text() == (turned / name).read_text()
+    a = np.genfromtxt(plain / "phones" / "imu.csv", delimiter=",", skip_header=1)[:, 2:]
+    b = np.genfromtxt(turned / "phones" / "imu.csv", delimiter=",", skip_header=1)[:, 2:]
+    compass = set(range(19)[MAG]) | set(range(19)[QUAT])
+    other = [c for c in range(19) if c not in compass]
+    np.testing.assert_array_equal(a[:, other], b[:, other])
+    assert not np.allclose(a[:, MAG], b[:, MAG], atol=1.0)
+    meta = json.loads((turned / "sim.json").read_text())
+    assert meta["config"]["sensors"]["north_offset_deg"] == north_offset_deg(2_000_000)
+    index = json.loads((turned.parent / "corpus.json").read_text())
+    assert index["random_north"] and index["scenes"][0]["north_offset_deg"] != 0
+    # a plain scene where a turned one is asked for is rewritten, not kept
+    again = simulate_corpus(tmp_path / "a", "test", 1, frames=20, presets=["campus"],
+                            progress=False, random_north=True)[0]  # fmt: skip
+    assert (again / "phones" / "imu.csv").read_text() == (turned / "phones" / "imu.csv").read_text()

@@ -60,6 +60,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="preset(s) to cycle (repeatable; default all)",
     )
     c.add_argument("--video", action="store_true", help="also render video.mp4 per scene (slow)")
+    c.add_argument(
+        "--random-north",
+        action="store_true",
+        help="give each scene's phones their own north (magnetometer and orientation only): "
+        "every simulated camera looks along world +y, so without it a model can read the "
+        "walking direction in the image off the compass",
+    )
     c.set_defaults(handler=run_corpus)
 
 
@@ -80,7 +87,8 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 def run_corpus(args: argparse.Namespace) -> int:
     folders = simulate_corpus(
-        args.out, args.split, args.n, args.frames, args.video, presets=args.preset
-    )
+        args.out, args.split, args.n, args.frames, args.video, presets=args.preset,
+        random_north=args.random_north,
+    )  # fmt: skip
     print(f"wrote {len(folders)} scenes under {args.out}/{args.split}")
     return 0

@@ -10,18 +10,26 @@ in the order given (default campus, street, crowd). Layout:
 A scene folder that already holds the same scene (sim.json, written last, names the same
 preset, seed and frames; video.mp4 present when asked for) is kept, so an interrupted corpus
 run continues where it stopped; any other folder content is rewritten.
+
+`random_north`: every scene's phones get their own north (`SensorConfig.north_offset_deg`
+uniform in [-180, 180) from a generator seeded by the scene seed alone, so the rest of the
+scene is the same scene): the simulated cameras all look along world +y, so without it the
+compass heading tells the direction of walking in the image, which no real recording
+promises (a model that reads it fails on other cameras).
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from trackfuse.io_atomic import atomic_write_text
-from trackfuse.sim.scene import DEFAULT_FRAMES, simulate_scene, write_scene
+from trackfuse.sim.scene import DEFAULT_FRAMES, SimConfig, simulate_scene, write_scene
 from trackfuse.sim.world import PRESETS
 
 SPLIT_SEED_BASE: dict[str, int] = {"train": 0, "val": 1_000_000, "test": 2_000_000}
@@ -38,7 +46,14 @@ def corpus_seeds(split: str, n: int) -> list[int]:
     return list(range(base, base + n))
 
 
-def _complete(folder: Path, preset: str, seed: int, frames: int | None, video: bool) -> bool:
+def north_offset_deg(seed: int) -> float:
+    """The phones' north of scene `seed` under `random_north`, degrees in [-180, 180)."""
+    return float(np.random.default_rng([int(seed), 7]).uniform(-180.0, 180.0))
+
+
+def _complete(
+    folder: Path, preset: str, seed: int, frames: int | None, video: bool, north: float = 0.0
+) -> bool:
     """Whether `folder` already holds this exact scene (sim.json is written last)."""
     try:
         meta = json.loads((folder / "sim.json").read_text())
@@ -46,6 +61,8 @@ def _complete(folder: Path, preset: str, seed: int, frames: int | None, video: b
         return False
     want = DEFAULT_FRAMES if frames is None else frames
     same = (meta.get("preset"), meta.get("seed"), meta.get("frames")) == (preset, seed, want)
+    sensors = meta.get("config", {}).get("sensors", {})
+    same = same and float(sensors.get("north_offset_deg", 0.0)) == north
     return same and (not video or (folder / "video.mp4").is_file())
 
 
@@ -58,6 +75,7 @@ def simulate_corpus(
     *,
     presets: Sequence[str] | None = None,
     progress: bool = True,
+    random_north: bool = False,
 ) -> list[Path]:
     """Write n scenes of one split under out/<split>/; returns their folders.
 
@@ -66,6 +84,7 @@ def simulate_corpus(
         video: render video.mp4 for each scene (slow: about 10-60 s a scene).
         presets: presets to cycle through (default all).
         progress: a tqdm bar over scenes.
+        random_north: a north per scene for the phones' compass (module docstring).
     """
     chosen = tuple(PRESETS if presets is None else presets)
     if not chosen:
@@ -81,11 +100,18 @@ def simulate_corpus(
     for i, seed in enumerate(tqdm(seeds, desc=f"simulate {split}", disable=not progress)):
         preset = chosen[i % len(chosen)]
         folder = root / f"{preset}-{seed:07d}"
-        if not _complete(folder, preset, seed, frames, video):
-            scene = simulate_scene(preset, seed, frames, render=video)
+        north = north_offset_deg(seed) if random_north else 0.0
+        if not _complete(folder, preset, seed, frames, video, north):
+            config = None
+            if random_north:
+                base = SimConfig()
+                config = replace(base, sensors=replace(base.sensors, north_offset_deg=north))
+            scene = simulate_scene(preset, seed, frames, render=video, config=config)
             write_scene(scene, folder, video=video)
         folders.append(folder)
-        entries.append({"folder": folder.name, "preset": preset, "seed": seed})
-    index = {"split": split, "frames": frames, "video": video, "scenes": entries}
+        entries.append({"folder": folder.name, "preset": preset, "seed": seed,
+                        "north_offset_deg": north})  # fmt: skip
+    index = {"split": split, "frames": frames, "video": video, "random_north": random_north,
+             "scenes": entries}  # fmt: skip
     atomic_write_text(root / "corpus.json", json.dumps(index, indent=1) + "\n")
     return folders
