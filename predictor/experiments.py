@@ -522,13 +522,14 @@ def corpus_windows(
 
         sizes = {"train": 2, "val": 1, "test": 1} if quick else {"train": 40, "val": 6, "test": 10}
         frames = 300 if quick else None
+        north = bool(getattr(args, "random_north", False))
+        root = out / ("corpus-random-north" if north else "corpus")
         parts = {}
         for split, count in sizes.items():
-            folder = out / "corpus" / split
+            folder = root / split
             if not folder.is_dir() or not any(folder.glob("*/seqinfo.ini")):
-                simulate_corpus(
-                    out / "corpus", split, count, frames=frames, video=False, progress=False
-                )
+                simulate_corpus(root, split, count, frames=frames, video=False, progress=False,
+                                random_north=north)  # fmt: skip
             parts[split] = load_windows(folder, cfg)
         train_w, val_w, test_w = parts["train"], parts["val"], parts["test"]
     if val_w is None:
@@ -588,6 +589,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--vifi", nargs="+", help="converted Vi-Fi folders: also evaluate there")
     p.add_argument(
         "--synthetic", action="store_true", help="use the toy generator instead of the simulator"
+    )
+    p.add_argument(
+        "--random-north",
+        action="store_true",
+        help="simulate the corpus with a compass north per scene (simulate-corpus "
+        "--random-north; the corpus goes to DIR/corpus-random-north)",
     )
     p.add_argument("--seeds", type=int, default=0, help="training seeds for Table 1 (default 3)")
     p.add_argument("--epochs", type=int, default=0, help="maximum epochs per model")

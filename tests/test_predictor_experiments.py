@@ -64,3 +64,18 @@ def test_quick_protocol_writes_every_table_and_caches(tmp_path, capsys) -> None:
 def test_experiments_command_lists_suites(capsys) -> None:
     assert cli_main(["experiments"]) == 2
     assert "predictor" in capsys.readouterr().out
+
+
+def test_random_north_corpus_goes_to_its_own_folder(tmp_path) -> None:
+    """`experiments predictor --random-north` simulates its corpus with a north per scene,
+    beside (not over) the plain corpus."""
+    import argparse
+
+    from trackfuse.predictor.experiments import corpus_windows
+
+    ns = argparse.Namespace(synthetic=False, train=None, val=None, test=None, random_north=True)
+    train_w, val_w, test_w = corpus_windows(ns, tmp_path, True)
+    assert len(train_w) and len(val_w) and len(test_w)
+    index = json.loads((tmp_path / "corpus-random-north" / "train" / "corpus.json").read_text())
+    assert index["random_north"] and all(e["north_offset_deg"] != 0 for e in index["scenes"])
+    assert not (tmp_path / "corpus").exists()
