@@ -445,7 +445,8 @@ def load_infiller(
     and the nine campus test scenes at 117 instead of 81 frames/s (demo, `--no-video`).
     Two steps, not one, keep a refinement step (one DDIM step is a single y_0 regression from
     noise). The samples' spread is narrower than the error at any step count (val: mean
-    |error| of cx 4.4 px against a spread of 0.4-0.7 px). They run on
+    |error| of cx 4.4 px against a spread of 0.4-0.7 px), which is why a PDR-base model's
+    frames also carry the base's spread (`SpanWindowInfiller._base_spread`). They run on
     `threads` torch threads (default 1: the pipeline's batches are a few windows per frame,
     where more threads only add synchronisation; measured on 2 busy cores, one call of 2
     windows x 4 samples took 27 ms on 1 thread and 2.6-5 s on 2).
