@@ -23,19 +23,15 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from trackfuse import boxes as bx
 from trackfuse.datasets import Sequence
 from trackfuse.pipeline import build_pipeline
 from trackfuse.types import Source
 
 
-def _best_iou(box: np.ndarray, gt: np.ndarray) -> tuple[int, float]:
+def _best_iou(box: np.ndarray, gt_tlwh: np.ndarray) -> tuple[int, float]:
     """box (4,) [cx, cy, w, h]; gt (G, 4) [left, top, w, h] -> (index, IoU) of the best."""
-    cx, cy, w, h = box
-    left, top = cx - w / 2, cy - h / 2
-    ix = np.clip(np.minimum(left + w, gt[:, 0] + gt[:, 2]) - np.maximum(left, gt[:, 0]), 0, None)
-    iy = np.clip(np.minimum(top + h, gt[:, 1] + gt[:, 3]) - np.maximum(top, gt[:, 1]), 0, None)
-    inter = ix * iy
-    iou = inter / (w * h + gt[:, 2] * gt[:, 3] - inter)
+    iou = bx.iou_matrix(bx.cxcywh_to_xyxy(box[None]), bx.tlwh_to_xyxy(gt_tlwh))[0]
     k = int(iou.argmax())
     return k, float(iou[k])
 

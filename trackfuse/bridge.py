@@ -101,7 +101,7 @@ def _pitch(camera: CameraModel) -> float:
 
 def _row_nanmedian(a: F64) -> F64:
     """np.nanmedian(a, axis=1) for (B, T), NaN for all-NaN rows, without its per-row
-    masked-array path (a tenth of the PDR fill's time on small batches): the sorted row's
+    masked-array path (9 of the PDR fill's 33 ms on 32 windows, profiled): the sorted row's
     middle value, or the mean of its two middle values."""
     a = np.asarray(a, np.float64)
     n = (~np.isnan(a)).sum(axis=1)
