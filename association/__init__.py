@@ -1,7 +1,7 @@
 """Cost matrices, the assignment solver, and camera-track <-> phone matching.
 
 The learned X-Translator cost (torch) lives in `trackfuse.association.xtranslator` and the
-experiment suite in `trackfuse.association.experiments`; neither is imported here.
+experiment suite in `trackfuse.experiments.association`; neither is imported here.
 """
 
 from trackfuse.association.assignment import linear_assignment

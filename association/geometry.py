@@ -21,14 +21,14 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from trackfuse.datasets import CameraModel
+from trackfuse.io.datasets import CameraModel
 
 F64 = NDArray[np.float64]
 
 
 @runtime_checkable
 class CameraLike(Protocol):
-    """Anything with pinhole intrinsics (pixels); `trackfuse.datasets.CameraModel` is one.
+    """Anything with pinhole intrinsics (pixels); `trackfuse.io.datasets.CameraModel` is one.
 
     `height_m` and `pitch_deg` may be None (unknown); they are only needed for the ground
     plane fallback when depth is missing.
@@ -40,7 +40,7 @@ class CameraLike(Protocol):
     cy: float
 
 
-#: The camera model is trackfuse.datasets.CameraModel (camera.json); this name is kept for
+#: The camera model is trackfuse.io.datasets.CameraModel (camera.json); this name is kept for
 #: callers of the association API. `PinholeCamera.default(w, h)`: fx = fy = w, centred.
 PinholeCamera = CameraModel
 

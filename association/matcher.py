@@ -310,7 +310,7 @@ class PhoneMatcher:
 
     Args:
         config: MatcherConfig.
-        camera: pinhole intrinsics (`trackfuse.datasets.CameraModel` or any object with fx,
+        camera: pinhole intrinsics (`trackfuse.io.datasets.CameraModel` or any object with fx,
             fy, cx, cy and optionally height_m, pitch_deg); None uses the default camera for
             `image_size` and warns once.
         image_size: (width, height) pixels.

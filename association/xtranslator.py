@@ -450,8 +450,8 @@ def train_xtranslator_streams(
 def streams_from_folders(folders: Sequence[str | Path], seed: int = 0) -> list:
     """SceneStreams (ground-truth tracks with the detector's depth noise, resampled phones,
     owners) of sequence folders that have gt, gt/depth.txt, phones and owners."""
-    from trackfuse.association.experiments import stream_from_sequence
-    from trackfuse.datasets import Sequence as Seq
+    from trackfuse.experiments.association import stream_from_sequence
+    from trackfuse.io.datasets import Sequence as Seq
 
     out = []
     for i, f in enumerate(folders):

@@ -51,8 +51,8 @@ from scipy.optimize import linear_sum_assignment
 
 from trackfuse.boxes import iou_matrix, tlwh_to_xyxy
 from trackfuse.channels import ACC, GRAV, GYR, LIN, MAG, N_PHONE
-from trackfuse.datasets import Sequence
-from trackfuse.infill import InfillBatch, Infiller
+from trackfuse.fill.base import InfillBatch, Infiller
+from trackfuse.io.datasets import Sequence
 
 F64 = NDArray[np.float64]
 
@@ -251,8 +251,8 @@ def _add(acc: dict, key: str, s: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from trackfuse.bridge import BRIDGE, PhoneBridgeInfiller
-    from trackfuse.infillers import KalmanInfiller, LinearInfiller
+    from trackfuse.fill.classic import KalmanInfiller, LinearInfiller
+    from trackfuse.fill.pdr import BRIDGE, PhoneBridgeInfiller
 
     ap = argparse.ArgumentParser(prog="python -m benchmarks.bridge_eval", description=__doc__)
     ap.add_argument("roots", nargs="*", default=list(DEFAULT_ROOTS), help="corpus split folders")

@@ -30,8 +30,8 @@ def rss_mib() -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from trackfuse.datasets import Sequence
-    from trackfuse.io_atomic import atomic_write_text
+    from trackfuse.io.atomic import atomic_write_text
+    from trackfuse.io.datasets import Sequence
     from trackfuse.pipeline import build_pipeline
     from trackfuse.sim import simulate_scene, write_scene
 

@@ -3,10 +3,10 @@ LTrajDiff table.
 
 On the simulated test (and val) windows of DIR (`trackfuse simulate-corpus DIR --split test
 --n 4`; `--split val --n 4` for the val rows), every filler fills the same windows under the
-same fixed masks of `trackfuse.predictor.experiments.fixed_masks` (random obstruction, 10 of
+same fixed masks of `trackfuse.experiments.predictor.fixed_masks` (random obstruction, 10 of
 50 and 1 of 50 frames seen) and is scored on the hidden frames: MSE-T in px² (cx, cy, w, h)
 + m² (depth), IoU-D unclamped and clamped. Fillers: linear, Kalman/RTS and PDR (phone dead
-reckoning, trackfuse.bridge, with each scene's camera; linear past its 3 s extrapolation) —
+reckoning, trackfuse.fill.pdr, with each scene's camera; linear past its 3 s extrapolation) —
 the experiments' references —, "base" (the residual base of the first checkpoint alone, i.e.
 its sample with r = 0: with `base_kind` "pdr" the PDR fill for cx, cy, h) and every checkpoint
 with DDIM 5 and 10 steps from x_T ~ N(0, I), and from x_T = 0 ("zero": deterministic, the
@@ -28,15 +28,15 @@ import numpy as np
 import torch
 
 from trackfuse.channels import PHONE_CHANNELS
-from trackfuse.infill import InfillBatch, Infiller, InfillResult
-from trackfuse.predictor.checkpoint import DEFAULT_WEIGHTS, Checkpoint, load_checkpoint
-from trackfuse.predictor.experiments import (
+from trackfuse.experiments.predictor import (
     REFERENCE,
     WithCameras,
     _time_fill,
     evaluate,
     fixed_masks,
 )
+from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
+from trackfuse.predictor.checkpoint import DEFAULT_WEIGHTS, Checkpoint, load_checkpoint
 from trackfuse.predictor.infiller import PredictorInfiller
 from trackfuse.predictor.pdr_base import full_phone, pdr_base_raw, to_model_space
 from trackfuse.predictor.windows import WindowConfig, Windows, load_windows

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from trackfuse.boxes import tlwh_to_xyxy, xyxy_to_tlwh
-from trackfuse.io_atomic import atomic_write_text
+from trackfuse.io.atomic import atomic_write_text
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "data"
@@ -103,7 +103,7 @@ def map_scores(scores: np.ndarray, how: str) -> np.ndarray:
 
 
 def _det_table(path: Path, score_map: str | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    from trackfuse.datasets import read_det
+    from trackfuse.io.datasets import read_det
 
     det = read_det(path)
     s = det.scores.astype(np.float64)
@@ -176,7 +176,7 @@ def run_peer(
 def accuracy(
     trackers: list[str], python: Path | None, quick: bool, public_scores: str = "rank"
 ) -> dict:
-    from trackfuse.datasets import Sequence
+    from trackfuse.io.datasets import Sequence
     from trackfuse.metrics import combine, evaluate_sequence
 
     sets = {
@@ -236,7 +236,7 @@ def _brief(m: dict) -> dict:
 # ------------------------------------------------------------------------------ (b)+(c) speed
 @functools.lru_cache(maxsize=1)
 def _mot17_04_gt():  # noqa: ANN202
-    from trackfuse.datasets import read_gt
+    from trackfuse.io.datasets import read_gt
 
     return read_gt(SHARED / "MOT17" / "train" / "MOT17-04-FRCNN" / "gt" / "gt.txt")
 

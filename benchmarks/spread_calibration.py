@@ -24,7 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from trackfuse import boxes as bx
-from trackfuse.datasets import Sequence
+from trackfuse.io.datasets import Sequence
 from trackfuse.pipeline import build_pipeline
 from trackfuse.types import Source
 

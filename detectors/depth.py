@@ -35,8 +35,8 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from trackfuse.datasets import CameraModel
 from trackfuse.detectors.base import Detector
+from trackfuse.io.datasets import CameraModel
 from trackfuse.types import Detections
 
 __all__ = [

@@ -28,9 +28,9 @@ from numpy.typing import NDArray
 
 from trackfuse import boxes as bx
 from trackfuse.association.assignment import linear_assignment
-from trackfuse.datasets import Sequence
 from trackfuse.detectors.base import Detector
 from trackfuse.detectors.depth import DepthEstimator
+from trackfuse.io.datasets import Sequence
 
 __all__ = ["DepthErrors", "DetectionScores", "depth_errors", "evaluate_detector", "main"]
 

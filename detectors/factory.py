@@ -21,7 +21,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from trackfuse.datasets import CameraModel, Sequence
 from trackfuse.detectors.base import Detector
 from trackfuse.detectors.depth import (
     ChainedDepth,
@@ -35,6 +34,7 @@ from trackfuse.detectors.files import FileDetector
 from trackfuse.detectors.hog import HOGDetector
 from trackfuse.detectors.mog2 import MOG2Detector
 from trackfuse.detectors.onnx import ONNXDetector
+from trackfuse.io.datasets import CameraModel, Sequence
 
 __all__ = ["DETECTOR_SPECS", "DEPTH_SPECS", "make_depth_estimator", "make_detector"]
 

@@ -1,6 +1,6 @@
 """Precomputed detections: det/det.txt of a sequence (public or any detector's boxes).
 
-File parsing belongs to `trackfuse.datasets` (`read_det`: MOT15 and MOT16+ forms, 7, 10 or
+File parsing belongs to `trackfuse.io.datasets` (`read_det`: MOT15 and MOT16+ forms, 7, 10 or
 11 columns, the 11th an optional depth in metres); this module only serves the table frame
 by frame through the `Detector` protocol.
 """
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trackfuse.datasets import DetectionTable, Sequence, read_det
+from trackfuse.io.datasets import DetectionTable, Sequence, read_det
 from trackfuse.types import Detections
 
 __all__ = ["FileDetector"]

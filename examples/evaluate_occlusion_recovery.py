@@ -6,10 +6,10 @@ runs the full protocol; this shows the parts).
 
 Steps, each a public function you can swap:
 1. data: simulated test scenes (`trackfuse.sim.simulate_corpus`, split "test") and/or MOT17
-   ground truth turned into camera-plus-phones sequences (`trackfuse.recovery.derive_mot17`:
+   ground truth turned into camera-plus-phones sequences (`trackfuse.experiments.recovery.derive_mot17`:
    detections from the gt with misses and long synthetic occlusions, phones synthesised from
    the trajectories by the simulator's sensor models);
-2. configurations: `trackfuse.recovery.RunConfig(name, phones, infill)`; add your own rows
+2. configurations: `trackfuse.experiments.recovery.RunConfig(name, phones, infill)`; add your own rows
    (here: phones + Kalman smoothing, and any checkpoint you pass with --checkpoint);
 3. evaluation: `run_group` runs every configuration over every folder and combines the
    counts as TrackEval does; `write_table` / `write_plot` write the Markdown and the PNG.
@@ -22,8 +22,7 @@ import json
 import sys
 from pathlib import Path
 
-from trackfuse.io_atomic import atomic_write_text
-from trackfuse.recovery import (
+from trackfuse.experiments.recovery import (
     CONFIGS,
     RunConfig,
     clean_row,
@@ -32,6 +31,7 @@ from trackfuse.recovery import (
     write_plot,
     write_table,
 )
+from trackfuse.io.atomic import atomic_write_text
 from trackfuse.sim import simulate_corpus
 
 

@@ -15,7 +15,7 @@ sees nothing but messages:
 - one phone stops sending half-way (its track stops being extended once it is silent).
 
 `PhoneInbox` keeps the packets received so far and resamples them onto each frame time with
-trackfuse.phones' own rules (PhoneStream.on_frames), so online and offline readings agree.
+trackfuse.io.phones' own rules (PhoneStream.on_frames), so online and offline readings agree.
 """
 
 from __future__ import annotations
@@ -30,9 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from trackfuse import datasets as ds
 from trackfuse.association.matcher import PhoneMatcher
-from trackfuse.infillers import LinearInfiller
+from trackfuse.fill.classic import LinearInfiller
+from trackfuse.io import datasets as ds
 from trackfuse.pipeline import Pipeline, PipelineConfig
 from trackfuse.tracker import Tracker, TrackerConfig
 from trackfuse.types import Detections, PhoneFrame, Source, State

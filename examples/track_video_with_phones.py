@@ -41,11 +41,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from trackfuse import datasets as ds
 from trackfuse.association.matcher import PhoneMatcher
 from trackfuse.detectors.depth import ChainedDepth, GroundPlaneDepth, HeightPriorDepth, WithDepth
 from trackfuse.detectors.factory import make_detector
 from trackfuse.draw import render_video
+from trackfuse.io import datasets as ds
 from trackfuse.pipeline import Pipeline, PipelineConfig, load_infiller, track_sequence
 from trackfuse.tracker import Tracker
 

@@ -2,7 +2,7 @@
 
 Public entry points (imported lazily, so `import trackfuse.predictor` does not load torch):
 - `load_infiller(path=None, **kw)` / `PredictorInfiller` / `LTrajDiffInfiller`: any checkpoint
-  behind trackfuse.infill.Infiller (None: the shipped weights/ltrajdiff.pt).
+  behind trackfuse.fill.base.Infiller (None: the shipped weights/ltrajdiff.pt).
 - `train(name, train_windows, val_windows, ...)`, `TrainConfig`: the one training loop.
 - `load_windows(folders, WindowConfig())`, `Windows`: windows cut from sequence folders.
 - `load_checkpoint(path)`, `save_checkpoint(...)`; `LTrajDiff`, `LTrajDiffConfig`.

@@ -16,7 +16,7 @@ window (B, T, 5) in the normalised space with an L2 loss over all frames:
   (`mid_config`), sampled by the same scheduler.
 
 The training-free references (linear interpolation / extrapolation, Kalman + RTS smoothing) are
-trackfuse.infillers' `LinearInfiller` and `KalmanInfiller`; the experiments use those.
+trackfuse.fill.classic' `LinearInfiller` and `KalmanInfiller`; the experiments use those.
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ from typing import Any
 import torch
 import torch.nn as nn
 
-from trackfuse.io_atomic import atomic_path
+from trackfuse.io.atomic import atomic_path
 from trackfuse.predictor.baselines import REGRESSION_MODELS, BaselineConfig, build_baseline
 from trackfuse.predictor.model import LEGACY_CONFIG, LTrajDiff, LTrajDiffConfig, mid_config
 from trackfuse.predictor.normalize import Normalizer

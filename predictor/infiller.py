@@ -1,4 +1,4 @@
-"""Trained predictors behind the one `Infiller` interface (trackfuse.infill).
+"""Trained predictors behind the one `Infiller` interface (trackfuse.fill.base).
 
 `PredictorInfiller` wraps any checkpoint: LTrajDiff and MID are sampled with DDIM (default 5
 steps) or DDPM through `LTrajDiff.sample` (which adds the residual base back when the
@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from trackfuse.channels import PHONE_CHANNELS
-from trackfuse.infill import InfillBatch, Infiller, InfillResult
+from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
 from trackfuse.predictor.checkpoint import Checkpoint, load_checkpoint
 from trackfuse.predictor.pdr_base import PDR_COMPONENTS, full_phone, pdr_base_raw, to_model_space
 from trackfuse.predictor.scheduler import DDIMScheduler, DDPMScheduler
@@ -63,7 +63,7 @@ class PredictorInfiller(Infiller):
         batch_size: windows per forward pass (times `samples`).
         threads: torch threads while filling (default 1: small batches gain nothing from more,
             and oversubscribed cores make them slower; 0 leaves torch's setting).
-        camera: the scene's `trackfuse.datasets.CameraModel` (camera.json, with height_m and
+        camera: the scene's `trackfuse.io.datasets.CameraModel` (camera.json, with height_m and
             pitch_deg), for checkpoints whose residual base is the PDR fill (`base_kind`
             "pdr"); None: such a checkpoint uses its internal base (and warns once). Ignored
             by other checkpoints.

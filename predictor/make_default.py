@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from trackfuse.io_atomic import atomic_write_text
+from trackfuse.io.atomic import atomic_write_text
 from trackfuse.predictor.checkpoint import DEFAULT_WEIGHTS
 from trackfuse.predictor.train import TrainConfig, train
 from trackfuse.predictor.windows import WindowConfig, load_windows
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     res = train("ltrajdiff", train_w, val_w, model_overrides=DEFAULT_OVERRIDES, cfg=cfg, window=window,
                 out=args.out, data_description={"corpus": str(corpus), "train_scenes": args.train_scenes,
                                                 "val_scenes": args.val_scenes, "simulator": "trackfuse.sim"})  # fmt: skip
-    from trackfuse.predictor.experiments import REFERENCE, evaluate, fixed_masks
+    from trackfuse.experiments.predictor import REFERENCE, evaluate, fixed_masks
     from trackfuse.predictor.infiller import PredictorInfiller
 
     masks = fixed_masks(len(val_w), val_w.length, "random")

@@ -96,7 +96,7 @@ class LTrajDiffConfig:
             so a small weight spends the capacity on the hidden frames.
         base_kind: what the residual is relative to: "internal" (`residual_base`, built by
             the model from the seen frames) or "pdr" (the phone-dead-reckoning fill of
-            trackfuse.bridge.PhoneBridgeInfiller for the window under the current mask,
+            trackfuse.fill.pdr.PhoneBridgeInfiller for the window under the current mask,
             computed outside the network in raw units from the seen boxes, the phone's IMU
             and the scene's camera, and mapped into the normalised space:
             trackfuse.predictor.pdr_base; cx, cy and h from it, w and depth from the internal

@@ -1,7 +1,7 @@
 """The phone-dead-reckoning (PDR) residual base of LTrajDiff (config `base_kind="pdr"`).
 
 With `base_kind="pdr"` the diffusion learns a correction on top of
-`trackfuse.bridge.PhoneBridgeInfiller` (the "pdr" filler: dead reckoning on the ground plane
+`trackfuse.fill.pdr.PhoneBridgeInfiller` (the "pdr" filler: dead reckoning on the ground plane
 from the phone's IMU, aligned to the seen boxes, linear where the phone cannot be used)
 instead of on top of the model's own linear / velocity base (`model.residual_base`).
 
@@ -87,8 +87,8 @@ def pdr_base_raw(
         (N, T, 5) float64: the filler's layouts (equal to `layouts` on the seen frames), NaN
         for windows without camera / phone / seen frame, and where the filler gives NaN.
     """
-    from trackfuse.bridge import PhoneBridgeInfiller
-    from trackfuse.infill import InfillBatch
+    from trackfuse.fill.base import InfillBatch
+    from trackfuse.fill.pdr import PhoneBridgeInfiller
 
     layouts = np.asarray(layouts, np.float64)
     n, t, _ = layouts.shape

@@ -103,7 +103,7 @@ class Windows:
         channels: the phone channel names of the C columns.
         image_size: (N, 2) float64 image (width, height) pixels of each window's sequence.
         cameras: one camera model per entry of `scenes` (the scene's camera.json, read by
-            `trackfuse.datasets.Sequence.open(...).camera`), None where the scene has none or
+            `trackfuse.io.datasets.Sequence.open(...).camera`), None where the scene has none or
             the windows were made without one; the PDR residual base of LTrajDiff
             (`base_kind="pdr"`) needs it. Default: None for every scene.
     """
@@ -366,7 +366,7 @@ def windows_from_tracks(
             "phone" (F,C) in `cfg.channels` order, "times" (F,) — frames already at the
             model's rate (consecutive frame numbers).
         cfg: window config (length, stride).
-        camera: the scene's `trackfuse.datasets.CameraModel` (None: unknown), kept in
+        camera: the scene's `trackfuse.io.datasets.CameraModel` (None: unknown), kept in
             `Windows.cameras`.
     """
     out = {k: [] for k in ("layouts", "camera", "phone", "times", "person", "start")}
@@ -410,7 +410,7 @@ def phone_features(imu: F64, ftm: F64, rssi: F64, channels: Sequence[str]) -> F6
 
 
 def windows_from_sequence(path: str | Path, cfg: WindowConfig) -> Windows:
-    """Cut the windows of every phone owner in one sequence folder (trackfuse.datasets format).
+    """Cut the windows of every phone owner in one sequence folder (trackfuse.io.datasets format).
 
     Only people who own a phone (owners.csv) give windows, since the phone signal is an input.
     Raises FileNotFoundError / ValueError with the folder named when gt, depth or phones are
@@ -418,7 +418,7 @@ def windows_from_sequence(path: str | Path, cfg: WindowConfig) -> Windows:
     warning).
     """
     from trackfuse.boxes import tlwh_to_cxcywh
-    from trackfuse.datasets import Sequence as Seq  # local: the reader is another module
+    from trackfuse.io.datasets import Sequence as Seq  # local: the reader is another module
 
     seq = Seq.open(path)
     name = Path(path).name
@@ -619,11 +619,11 @@ def write_synthetic_sequence(
     seed: int = 0,
     image_size: tuple[int, int] = (1280, 720),
 ) -> Path:
-    """Write the toy people of `_synthetic_people` as a sequence folder (trackfuse.datasets
+    """Write the toy people of `_synthetic_people` as a sequence folder (trackfuse.io.datasets
     format: seqinfo.ini, gt/gt.txt, gt/depth.txt, phones/*.csv) — for tests of the folder path."""
     from trackfuse.boxes import cxcywh_to_tlwh
-    from trackfuse.datasets import DepthTable, GroundTruth, SeqInfo, write_sequence
-    from trackfuse.phones import ImuTable, WifiTable
+    from trackfuse.io.datasets import DepthTable, GroundTruth, SeqInfo, write_sequence
+    from trackfuse.io.phones import ImuTable, WifiTable
 
     people = _synthetic_people(n_people, frames, seed, image_size, frame_rate_hz)
     k = np.arange(1, frames + 1)

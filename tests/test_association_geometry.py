@@ -94,7 +94,7 @@ def test_bad_cameras_are_rejected():
 
 
 def test_accepts_datasets_camera_model():
-    from trackfuse.datasets import CameraModel
+    from trackfuse.io.datasets import CameraModel
 
     cam = CameraModel(900.0, 950.0, 630.0, 350.0, 4.0, 12.0)
     lay = np.array([[700.0, 400.0, 50.0, 120.0, 9.0]])

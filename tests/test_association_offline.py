@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from trackfuse.association import offline
-from trackfuse.datasets import CameraModel
+from trackfuse.io.datasets import CameraModel
 from trackfuse.types import PhoneFrame, Source, State, Track
 
 CAM = CameraModel(1000.0, 1000.0, 640.0, 360.0)
@@ -90,7 +90,7 @@ def test_pipeline_joins_one_persons_tracks_across_a_long_occlusion_by_phone() ->
     (phone "b", 16 m) stays in view. With the offline assignment on, both of A's tracks keep phone
     "a", and finish() joins them under one id."""
     from trackfuse.association.matcher import PhoneMatcher
-    from trackfuse.infillers import LinearInfiller
+    from trackfuse.fill.classic import LinearInfiller
     from trackfuse.pipeline import Pipeline
     from trackfuse.tracker import Tracker
     from trackfuse.types import Detections

@@ -1,5 +1,5 @@
 """PhoneMatcher on a scene from the simulator (trackfuse.sim: its own sensor model), read
-back through trackfuse.datasets, with ground-truth boxes as perfect tracks; and the same
+back through trackfuse.io.datasets, with ground-truth boxes as perfect tracks; and the same
 sequence without camera.json (the default camera, with a warning)."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pytest
 import trackfuse.association.geometry as geo
 from trackfuse import boxes as bx
 from trackfuse.association.matcher import MatcherConfig, PhoneMatcher
-from trackfuse.datasets import Sequence
+from trackfuse.io.datasets import Sequence
 from trackfuse.sim.scene import simulate_scene, write_scene
 
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from trackfuse.association import experiments as ex
 from trackfuse.association import xtranslator as xt
 from trackfuse.association.matcher import MatcherConfig, PhoneMatcher
+from trackfuse.experiments import association as ex
 from trackfuse.sim.scene import simulate_scene
 
 

@@ -1,4 +1,4 @@
-"""The phone dead-reckoning gap filler (trackfuse.bridge) on synthetic walkers: a camera on a
+"""The phone dead-reckoning gap filler (trackfuse.fill.pdr) on synthetic walkers: a camera on a
 pole, a person walking on the ground plane, boxes projected through the same pinhole, and a
 phone whose gyroscope reads the person's turn rate about its own gravity direction."""
 
@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from trackfuse.bridge import (
+from trackfuse.channels import GRAV, GYR, LIN, N_PHONE
+from trackfuse.fill.base import InfillBatch
+from trackfuse.fill.classic import LinearInfiller, make_infiller
+from trackfuse.fill.pdr import (
     BRIDGE,
     EXTRAPOLATE,
     LINEAR,
@@ -16,10 +19,7 @@ from trackfuse.bridge import (
     foot_to_ground,
     ground_to_image,
 )
-from trackfuse.channels import GRAV, GYR, LIN, N_PHONE
-from trackfuse.datasets import CameraModel
-from trackfuse.infill import InfillBatch
-from trackfuse.infillers import LinearInfiller, make_infiller
+from trackfuse.io.datasets import CameraModel
 
 CAM = CameraModel(fx=800.0, fy=800.0, cx=640.0, cy=360.0, height_m=3.5, pitch_deg=17.0)
 HEIGHT_M, WIDTH_M = 1.7, 0.5
@@ -327,7 +327,7 @@ def test_bad_config_is_rejected() -> None:
 
 
 def test_kalman_fallback_fills_interior_gaps_like_the_kalman_filler() -> None:
-    from trackfuse.infillers import KalmanInfiller
+    from trackfuse.fill.classic import KalmanInfiller
 
     times, pos, rate, mask = _l_turn()
     truth = _boxes(pos)
@@ -348,7 +348,7 @@ def test_row_nanmedian_is_numpys_nanmedian() -> None:
     and infinities included."""
     import warnings
 
-    from trackfuse.bridge import _row_nanmedian
+    from trackfuse.fill.pdr import _row_nanmedian
 
     rng = np.random.default_rng(0)
     for _ in range(100):

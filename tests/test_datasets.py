@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from trackfuse import datasets as ds
+from trackfuse.io import datasets as ds
 from trackfuse.types import Source, State, Track
 
 RNG_SEED = 20261212
@@ -200,7 +200,7 @@ def test_tracks_empty(tmp_path: Path) -> None:
 
 
 def test_write_sequence_and_open_round_trip(tmp_path: Path) -> None:
-    from trackfuse.phones import ImuTable, WifiTable
+    from trackfuse.io.phones import ImuTable, WifiTable
 
     info = ds.SeqInfo("s", 10, 10, 640, 480)
     gt = _gt(40)
@@ -242,7 +242,7 @@ def test_optional_files_absent(tmp_path: Path) -> None:
 
 
 def test_owner_without_data_warns_and_is_kept(tmp_path: Path) -> None:
-    from trackfuse.phones import ImuTable
+    from trackfuse.io.phones import ImuTable
 
     imu = ImuTable([0.0], ["p1"], np.zeros((1, 19)))
     gt = ds.GroundTruth([1, 1], [1, 2], np.ones((2, 4)), [1, 1], [1, 1], [1, 1])

@@ -8,8 +8,8 @@ from pathlib import Path
 import cv2
 import pytest
 
-from trackfuse import datasets as ds
 from trackfuse.cli import main
+from trackfuse.io import datasets as ds
 
 
 def test_demo_preview_only_writes_scene_and_preview(tmp_path: Path) -> None:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from trackfuse.datasets import CameraModel
 from trackfuse.detectors import Detector, HOGDetector, MOG2Detector, as_bgr_uint8, nms
 from trackfuse.detectors.depth import HeightPriorDepth, WithDepth
+from trackfuse.io.datasets import CameraModel
 
 
 @pytest.mark.parametrize(

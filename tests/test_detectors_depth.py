@@ -9,7 +9,6 @@ import cv2
 import numpy as np
 import pytest
 
-from trackfuse.datasets import CameraModel
 from trackfuse.detectors import (
     ChainedDepth,
     DepthMapDepth,
@@ -17,6 +16,7 @@ from trackfuse.detectors import (
     HeightPriorDepth,
     WithDepth,
 )
+from trackfuse.io.datasets import CameraModel
 from trackfuse.types import Detections
 
 FX = FY = 800.0

@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trackfuse.datasets import (
+from trackfuse.detectors import FileDetector, HeightPriorDepth
+from trackfuse.detectors.evaluate import depth_errors, evaluate_detector, main
+from trackfuse.io.datasets import (
     CameraModel,
     DepthTable,
     GroundTruth,
@@ -19,8 +21,6 @@ from trackfuse.datasets import (
     write_gt_depth,
     write_seqinfo,
 )
-from trackfuse.detectors import FileDetector, HeightPriorDepth
-from trackfuse.detectors.evaluate import depth_errors, evaluate_detector, main
 
 
 def _seq(tmp_path: Path) -> Path:

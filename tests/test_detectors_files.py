@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trackfuse.datasets import DetectionTable, SeqInfo, Sequence, write_det, write_seqinfo
 from trackfuse.detectors import (
     Detector,
     FileDetector,
@@ -19,6 +18,7 @@ from trackfuse.detectors import (
     make_detector,
 )
 from trackfuse.detectors.depth import ChainedDepth, HeightPriorDepth
+from trackfuse.io.datasets import DetectionTable, SeqInfo, Sequence, write_det, write_seqinfo
 
 
 def _sequence(tmp_path: Path, det_text: str | None, camera: str | None = None) -> Path:

@@ -11,9 +11,9 @@ import pytest
 
 from trackfuse.association.assignment import linear_assignment
 from trackfuse.boxes import iou_matrix, tlwh_to_xyxy
-from trackfuse.datasets import CameraModel
 from trackfuse.detectors import GroundPlaneDepth, HeightPriorDepth, MOG2Detector
 from trackfuse.detectors.evaluate import depth_errors
+from trackfuse.io.datasets import CameraModel
 
 sim = pytest.importorskip("trackfuse.sim")
 

@@ -12,7 +12,7 @@ from types import ModuleType
 import cv2
 import pytest
 
-from trackfuse import datasets as ds
+from trackfuse.io import datasets as ds
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

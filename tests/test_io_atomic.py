@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trackfuse import datasets as ds
-from trackfuse.io_atomic import atomic_path, atomic_write_bytes, atomic_write_text, format_numbers
+from trackfuse.io import datasets as ds
+from trackfuse.io.atomic import atomic_path, atomic_write_bytes, atomic_write_text, format_numbers
 
 
 def _leftovers(folder: Path) -> list[str]:
@@ -121,7 +121,7 @@ def test_written_files_get_normal_permissions(tmp_path: Path) -> None:
     import os
     import stat
 
-    from trackfuse import io_atomic
+    from trackfuse.io import atomic as io_atomic
 
     p = atomic_write_text(tmp_path / "new.txt", "x")
     # what open() would give (e.g. 0o644 under umask 022), not mkstemp's owner-only 0o600

@@ -1,4 +1,4 @@
-"""Phone files and their resampling onto frame times (trackfuse.phones)."""
+"""Phone files and their resampling onto frame times (trackfuse.io.phones)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from trackfuse.channels import IMU_HEADER, QUAT, WIFI_HEADER
-from trackfuse.phones import (
+from trackfuse.io.phones import (
     ImuTable,
     PhoneStream,
     WifiTable,

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trackfuse.infill import InfillBatch, Infiller, InfillResult
-from trackfuse.infillers import LinearInfiller
+from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
+from trackfuse.fill.classic import LinearInfiller
 from trackfuse.pipeline import (
     FrameResult,
     Pipeline,
@@ -378,7 +378,7 @@ def scene_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_track_sequence_runs_the_pipeline_on_a_folder(scene_dir: Path, tmp_path: Path) -> None:
-    from trackfuse.datasets import read_tracks_csv
+    from trackfuse.io.datasets import read_tracks_csv
 
     info = track_sequence(scene_dir, tmp_path / "a", infill="linear", phones=True)
     assert info["frames"] == 150 and info["phones_used"] and info["tracks"] > 0
@@ -393,8 +393,8 @@ def test_track_sequence_runs_the_pipeline_on_a_folder(scene_dir: Path, tmp_path:
 def test_phone_logs_that_end_early_and_a_short_video(scene_dir: Path, tmp_path: Path) -> None:
     import shutil
 
-    from trackfuse import datasets as ds
     from trackfuse.association.matcher import PhoneMatcher
+    from trackfuse.io import datasets as ds
 
     short = tmp_path / "short"
     shutil.copytree(scene_dir, short)
@@ -432,8 +432,8 @@ def test_phone_logs_that_end_early_and_a_short_video(scene_dir: Path, tmp_path: 
 def test_an_interrupted_run_leaves_the_previous_outputs_valid(
     scene_dir: Path, tmp_path: Path
 ) -> None:
-    from trackfuse import datasets as ds
     from trackfuse.detectors.factory import make_detector
+    from trackfuse.io import datasets as ds
 
     out = tmp_path / "o"
     track_sequence(scene_dir, out, infill="linear", phones=False)

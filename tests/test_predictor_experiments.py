@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from trackfuse.cli import main as cli_main
-from trackfuse.predictor.experiments import fixed_masks
+from trackfuse.experiments.predictor import fixed_masks
 
 
 def test_fixed_masks() -> None:
@@ -71,7 +71,7 @@ def test_random_north_corpus_goes_to_its_own_folder(tmp_path) -> None:
     beside (not over) the plain corpus."""
     import argparse
 
-    from trackfuse.predictor.experiments import corpus_windows
+    from trackfuse.experiments.predictor import corpus_windows
 
     ns = argparse.Namespace(synthetic=False, train=None, val=None, test=None, random_north=True)
     train_w, val_w, test_w = corpus_windows(ns, tmp_path, True)

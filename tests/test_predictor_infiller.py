@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from trackfuse.infill import InfillBatch, Infiller
+from trackfuse.fill.base import InfillBatch, Infiller
 from trackfuse.predictor.checkpoint import load_checkpoint
 from trackfuse.predictor.infiller import LTrajDiffInfiller, PredictorInfiller
 from trackfuse.predictor.train import TrainConfig, train
@@ -175,7 +175,7 @@ def test_shipped_default_checkpoint_loads_and_fills(windows) -> None:
         pytest.skip(
             f"no shipped checkpoint at {DEFAULT_WEIGHTS} (python -m trackfuse.predictor.make_default)"
         )
-    from trackfuse.datasets import CameraModel
+    from trackfuse.io.datasets import CameraModel
 
     # the camera of the synthetic people (the shipped model's residual base is the PDR fill)
     cam = CameraModel(900.0, 900.0, 640.0, 324.0, height_m=1.45, pitch_deg=0.0)
@@ -194,7 +194,7 @@ def test_residual_zero_model_fills_like_linear_interpolation(windows, extrapolat
     filler returns the base, i.e. linear interpolation between seen frames (in pixels and
     metres; the normalisation is affine) and, with "velocity", the centre extrapolated as
     LinearInfiller does (the base also extrapolates w, h and depth; LinearInfiller holds them)."""
-    from trackfuse.infillers import LinearInfiller
+    from trackfuse.fill.classic import LinearInfiller
     from trackfuse.predictor.checkpoint import Checkpoint
     from trackfuse.predictor.model import LTrajDiff, LTrajDiffConfig
     from trackfuse.predictor.normalize import Normalizer

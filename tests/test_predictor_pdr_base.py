@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from trackfuse.datasets import CameraModel
-from trackfuse.infill import InfillBatch
+from trackfuse.fill.base import InfillBatch
+from trackfuse.io.datasets import CameraModel
 from trackfuse.predictor.checkpoint import (
     Checkpoint,
     load_checkpoint,
@@ -220,8 +220,8 @@ def test_pdr_base_unavailable_without_phone_or_imu(windows):
 
 
 def test_pdr_reference_and_evaluate_use_each_windows_camera(windows):
-    from trackfuse.bridge import PhoneBridgeInfiller
-    from trackfuse.predictor.experiments import REFERENCE, evaluate, has_cameras
+    from trackfuse.experiments.predictor import REFERENCE, evaluate, has_cameras
+    from trackfuse.fill.pdr import PhoneBridgeInfiller
 
     assert has_cameras(windows) and not has_cameras(synthetic_windows(2, seed=1, frames=60))
     m = _gap_mask(len(windows))

@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from trackfuse import boxes as bx
-from trackfuse import datasets as ds
-from trackfuse.recovery import (
+from trackfuse.experiments.recovery import (
     Mot17Derivation,
     RunConfig,
     derive_mot17,
@@ -21,6 +20,7 @@ from trackfuse.recovery import (
     targets,
     write_table,
 )
+from trackfuse.io import datasets as ds
 from trackfuse.types import Source, State, Track
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trackfuse import datasets as ds
+from trackfuse.io import datasets as ds
 
 # name: (seqLength, gt rows, distinct gt ids, det rows or None)
 EXPECTED = {

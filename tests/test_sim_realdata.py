@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from trackfuse import datasets as ds
 from trackfuse.channels import LIN
+from trackfuse.io import datasets as ds
 from trackfuse.sim.realdata import lift_boxes_to_ground, phones_for_sequence, phones_for_tracks
 from trackfuse.sim.visibility import cylinder_boxes
 from trackfuse.sim.world import static_world

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from trackfuse import datasets as ds
+from trackfuse.io import datasets as ds
 from trackfuse.sim import simulate_scene, write_preview, write_scene
 from trackfuse.sim.render import Renderer
 from trackfuse.sim.world import static_world

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from trackfuse import boxes as bx
-from trackfuse import datasets as ds
 from trackfuse.cli import main
+from trackfuse.io import datasets as ds
 from trackfuse.sim import (
     corpus_seeds,
     scene_statistics,

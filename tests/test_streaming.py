@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from trackfuse.infillers import LinearInfiller
+from trackfuse.fill.classic import LinearInfiller
 from trackfuse.pipeline import Pipeline
 from trackfuse.tracker import Tracker, TrackerConfig
 from trackfuse.types import Detections

@@ -11,8 +11,8 @@ import pytest
 
 from trackfuse.cli import main
 from trackfuse.commands.track import track_sequence
-from trackfuse.datasets import DetectionTable, SeqInfo, read_tracks_csv, write_sequence
 from trackfuse.detectors.files import rank_scores
+from trackfuse.io.datasets import DetectionTable, SeqInfo, read_tracks_csv, write_sequence
 from trackfuse.metrics.evaluate import evaluate_folder
 from trackfuse.types import Source, State
 
@@ -94,7 +94,7 @@ def test_several_sequences_in_parallel_and_video(tmp_path) -> None:
 
 
 def test_image_detector_on_a_video_sequence(tmp_path) -> None:
-    from trackfuse.datasets import VideoWriter
+    from trackfuse.io.datasets import VideoWriter
 
     seq = tmp_path / "vid"
     n = 60
@@ -163,7 +163,7 @@ def test_phones_flag_routes_through_the_fusion_pipeline(tmp_path: Path) -> None:
     # A simulated campus scene has phones/: by default the pipeline matches them and
     # tracks.csv carries phone ids; --no-phones gives the camera-only tracker, no phone ids.
     from trackfuse.cli import main
-    from trackfuse.datasets import read_tracks_csv
+    from trackfuse.io.datasets import read_tracks_csv
     from trackfuse.sim import simulate_scene, write_scene
 
     seq = tmp_path / "campus"

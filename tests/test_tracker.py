@@ -9,8 +9,8 @@ import pytest
 
 from trackfuse import boxes as bx
 from trackfuse.association.assignment import linear_assignment
-from trackfuse.infill import InfillBatch, Infiller, InfillResult
-from trackfuse.infillers import LinearInfiller
+from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
+from trackfuse.fill.classic import LinearInfiller
 from trackfuse.tracker import (
     _CXCYWH_TO_XYXY,
     _XYXY_TO_CXCYWH,

@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trackfuse import cli, vifi
-from trackfuse import datasets as ds
+from trackfuse import cli
+from trackfuse.io import datasets as ds
+from trackfuse.io import vifi
 
 SEED = 11
 

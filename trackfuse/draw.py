@@ -152,7 +152,7 @@ def render_video(
     `read_frame(k)` gives frame k (1-based) as BGR; without it (a sequence with no images)
     the boxes are drawn on a grey canvas of `image_size`.
     """
-    from trackfuse.video import VideoWriter
+    from trackfuse.io.video import VideoWriter
 
     width, height = (int(v) for v in image_size)
     rows = frame_rows(tracks)

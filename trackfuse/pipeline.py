@@ -58,7 +58,7 @@ from numpy.typing import NDArray
 
 from trackfuse import boxes as bx
 from trackfuse.channels import PHONE_CHANNELS
-from trackfuse.infill import InfillBatch, Infiller, InfillResult
+from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
 from trackfuse.stitch import MotionStitchConfig
 from trackfuse.types import Detections, PhoneFrame, Source, State, Track
 
@@ -372,7 +372,7 @@ class SpanWindowInfiller(Infiller):
         checkpoint, 3 simulated campus test scenes, predicted boxes within 5 frames of a
         detection matched to ground truth at IoU 0.3), median |cx error| / cx spread went
         from 74 with the samples' spread alone to 0.63 (a calibrated Gaussian gives 0.67);
-        PDR's own frames 0.29, on the safe side by design (`trackfuse.bridge`)."""
+        PDR's own frames 0.29, on the safe side by design (`trackfuse.fill.pdr`)."""
         if fb is None or fb.spread is None:
             return spread
         fbs = np.asarray(fb.spread, np.float64)
@@ -419,7 +419,7 @@ def load_infiller(
 ) -> Infiller | None:
     """An infiller from its spec: none | linear | kalman | pdr | ltrajdiff | a checkpoint path.
 
-    pdr (`trackfuse.bridge.PhoneBridgeInfiller`: phone dead reckoning on the ground plane)
+    pdr (`trackfuse.fill.pdr.PhoneBridgeInfiller`: phone dead reckoning on the ground plane)
     needs `camera` (a `CameraModel` with height_m, e.g. the sequence's camera.json); without
     one it fills linearly. Learned checkpoints whose residual base is the PDR fill get the
     same camera (without one they use their internal base, with a warning).
@@ -455,7 +455,7 @@ def load_infiller(
         FileNotFoundError: the checkpoint (or the shipped weights) is absent.
         ValueError: an unknown spec or a corrupt checkpoint (its loader's message).
     """
-    from trackfuse.infillers import LinearInfiller, make_infiller
+    from trackfuse.fill.classic import LinearInfiller, make_infiller
 
     name = "none" if spec is None else str(spec).strip()
     if name.lower() in ("none", "linear", "kalman", "pdr"):
@@ -514,7 +514,7 @@ class Pipeline:
         tracker: a `trackfuse.tracker.Tracker` (fresh: no frames yet).
         matcher: the phone matcher (`trackfuse.association.matcher.PhoneMatcher`, any
             `IdentityHook`), installed as the tracker's identity hook; None: no phones used.
-        infiller: the gap filler (`trackfuse.infill.Infiller`), None: no filling/extension.
+        infiller: the gap filler (`trackfuse.fill.base.Infiller`), None: no filling/extension.
         config: `PipelineConfig`.
     """
 
@@ -540,7 +540,9 @@ class Pipeline:
                 raise ValueError("the tracker already holds another identity hook")
             tracker.identity_hook = matcher
         if infiller is not None and not isinstance(infiller, Infiller):
-            raise TypeError(f"infiller must be a trackfuse.infill.Infiller, got {type(infiller)}")
+            raise TypeError(
+                f"infiller must be a trackfuse.fill.base.Infiller, got {type(infiller)}"
+            )
         self.detector, self.tracker, self.matcher, self.infiller = (
             detector, tracker, matcher, infiller,
         )  # fmt: skip
@@ -574,7 +576,7 @@ class Pipeline:
         Args:
             frame_or_detections: this frame's Detections, or its image (BGR uint8, H x W x 3)
                 for the detector, or None (a detector that needs no image, e.g. a file).
-            phone_readings: this frame's PhoneFrame (trackfuse.phones resamples logs onto
+            phone_readings: this frame's PhoneFrame (trackfuse.io.phones resamples logs onto
                 frame times), or None when no phone reported.
             t: seconds (camera clock, non-decreasing); None: (frame - 1) / frame_rate.
 
@@ -879,7 +881,7 @@ class Pipeline:
         progress: bool = False,
         max_frames: int | None = None,  # noqa: ANN401
     ) -> list[Track]:
-        """Track a whole sequence folder (a path or an open `trackfuse.datasets.Sequence`):
+        """Track a whole sequence folder (a path or an open `trackfuse.io.datasets.Sequence`):
         detections from the detector (frames read only when it needs them), phones from
         phones/*.csv resampled onto the frame times; returns `finish()`'s tracks.
 
@@ -888,7 +890,7 @@ class Pipeline:
         """
         from tqdm import tqdm
 
-        from trackfuse.datasets import Sequence
+        from trackfuse.io.datasets import Sequence
 
         seq = sequence if isinstance(sequence, Sequence) else Sequence.open(sequence)
         try:
@@ -1301,7 +1303,7 @@ def track_sequence(
         {"name", "frames", "tracks", "seconds", "fps", "phones_used", "infill",
         "detector_failures", "tracks_txt", "tracks_csv", "video"}.
     """
-    from trackfuse.datasets import Sequence, write_tracks
+    from trackfuse.io.datasets import Sequence, write_tracks
 
     seq = Sequence.open(seq_path)
     try:

@@ -60,7 +60,7 @@ from numpy.typing import NDArray
 from trackfuse import boxes as bx
 from trackfuse import kalman as kf
 from trackfuse.association.assignment import linear_assignment
-from trackfuse.infill import InfillBatch, Infiller
+from trackfuse.fill.base import InfillBatch, Infiller
 from trackfuse.types import Detections, PhoneFrame, Source, State, Track
 
 __all__ = [

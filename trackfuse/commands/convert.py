@@ -30,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from trackfuse.vifi import convert_vifi
+    from trackfuse.io.vifi import convert_vifi
 
     written = convert_vifi(
         args.src, args.out, imu_order=args.imu_order, progress=not args.no_progress

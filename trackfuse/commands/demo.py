@@ -7,7 +7,7 @@ truth drawn, then tracks it four ways with the fusion pipeline (trackfuse.pipeli
 2. camera + phones: the phone matcher (identities, re-identification after occlusions) and
    linear filling of the re-linked gaps;
 3. camera + phones + PDR: the same, gaps and hidden-track extensions filled by dead-reckoning
-   the matched phone's turns and gait on the ground plane (trackfuse.bridge);
+   the matched phone's turns and gait on the ground plane (trackfuse.fill.pdr);
 4. camera + phones + LTrajDiff: gaps and hidden-track extensions filled by the diffusion model
    from the seen boxes and the phone signal, with a spread from 4 samples.
 
@@ -108,9 +108,7 @@ def compare(
     (OUT/results.md, results.json), the plot (OUT/comparison.png) and, with `video`, the
     annotated video of the best run by HOTA (OUT/annotated.mp4). A run whose component is
     missing (the LTrajDiff checkpoint) is reported as not run."""
-    from trackfuse.datasets import Sequence, write_tracks
-    from trackfuse.io_atomic import atomic_write_text
-    from trackfuse.recovery import (
+    from trackfuse.experiments.recovery import (
         RunConfig,
         clean_row,
         run_config,
@@ -118,6 +116,8 @@ def compare(
         write_plot,
         write_table,
     )
+    from trackfuse.io.atomic import atomic_write_text
+    from trackfuse.io.datasets import Sequence, write_tracks
 
     probe = Sequence.open(seq_dir)
     size = probe.info.image_size

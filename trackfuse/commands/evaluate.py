@@ -95,7 +95,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def resolve_tracks(sequences: list[Path], tracks: list[Path]) -> list[Path]:
     """The tracks.txt of each sequence (see the module docstring). Raises FileNotFoundError
     naming the paths tried, or ValueError for a count mismatch."""
-    from trackfuse.datasets import read_seqinfo
+    from trackfuse.io.datasets import read_seqinfo
 
     def txt(p: Path) -> Path:
         return p / "tracks.txt" if p.is_dir() else p
@@ -201,7 +201,7 @@ def format_table(result: dict) -> str:
 
 
 def _handle(args: argparse.Namespace) -> int:
-    from trackfuse.io_atomic import atomic_write_text
+    from trackfuse.io.atomic import atomic_write_text
 
     result = run_evaluate(
         [Path(s) for s in args.sequences],

@@ -1,7 +1,7 @@
 """`trackfuse experiments <suite>`: regenerate the tables and plots of a part of the library.
 
 Each suite is a module with `register(subparsers)` adding its own sub-subcommand; add a suite by
-appending (name, module) to SUITES (e.g. ("association", "trackfuse.association.experiments")).
+appending (name, module) to SUITES (e.g. ("association", "trackfuse.experiments.association")).
 A suite whose module is not built yet is skipped.
 """
 
@@ -12,9 +12,9 @@ import importlib
 
 # (sub-subcommand, module exposing register(subparsers))
 SUITES: list[tuple[str, str]] = [
-    ("predictor", "trackfuse.predictor.experiments"),
-    ("association", "trackfuse.association.experiments"),
-    ("recovery", "trackfuse.recovery"),
+    ("predictor", "trackfuse.experiments.predictor"),
+    ("association", "trackfuse.experiments.association"),
+    ("recovery", "trackfuse.experiments.recovery"),
 ]
 
 

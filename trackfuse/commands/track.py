@@ -15,7 +15,7 @@ file's boxes"); rank and none force one or the other. Image detectors give 0-1 s
 Gap filling (--infill): auto (the default: pdr when phones are used, linear otherwise),
 none (hidden frames between observations keep their Kalman boxes),
 linear (ByteTrack's interpolation), kalman (RTS smoothing) or pdr (the phone's turns and gait
-dead-reckoned on the ground plane through camera.json, trackfuse.bridge; linear where no phone
+dead-reckoned on the ground plane through camera.json, trackfuse.fill.pdr; linear where no phone
 is matched), for gaps of at most --max-gap-s seconds. Filled frames are marked source=predicted in tracks.csv.
 
 Each sequence prints one line: frames, tracks, and the tracker's median time per frame
@@ -38,7 +38,7 @@ from trackfuse.detectors.files import base_file_detector, normalize_scores
 
 __all__ = ["TrackRun", "register", "track_sequence"]
 
-#: fillers that need no checkpoint (trackfuse.infillers.make_infiller)
+#: fillers that need no checkpoint (trackfuse.fill.classic.make_infiller)
 CLASSIC_FILLERS = ("none", "linear", "kalman", "pdr")
 
 
@@ -155,9 +155,9 @@ def track_sequence(
     """
     from tqdm import tqdm
 
-    from trackfuse.datasets import Sequence, write_tracks
     from trackfuse.detectors.factory import make_detector
-    from trackfuse.infillers import make_infiller
+    from trackfuse.fill.classic import make_infiller
+    from trackfuse.io.datasets import Sequence, write_tracks
     from trackfuse.tracker import Tracker, TrackerConfig
 
     seq = Sequence.open(seq_path)
@@ -246,7 +246,7 @@ def _run_one(job: tuple[str, str, dict]) -> TrackRun:
 def run_track(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from trackfuse.datasets import read_seqinfo
+    from trackfuse.io.datasets import read_seqinfo
 
     if args.workers < 1:
         raise ValueError(f"--workers must be at least 1, got {args.workers}")

@@ -210,7 +210,7 @@ def evaluate_folder(
         FileNotFoundError: no gt/gt.txt or no tracks.txt.
         ValueError: bad rows, naming the file and line.
     """
-    from trackfuse.datasets import Sequence, read_mot_file, read_tracks_csv
+    from trackfuse.io.datasets import Sequence, read_mot_file, read_tracks_csv
 
     seq = Sequence.open(seq_dir)
     if seq.gt is None:
@@ -235,7 +235,7 @@ def evaluate_folder(
             )
     gt = seq.gt
     if det is not None:
-        from trackfuse.datasets import read_det
+        from trackfuse.io.datasets import read_det
 
         det_path = Path(det)
         if det_path.is_dir():

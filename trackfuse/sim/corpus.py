@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from trackfuse.io_atomic import atomic_write_text
+from trackfuse.io.atomic import atomic_write_text
 from trackfuse.sim.scene import DEFAULT_FRAMES, SimConfig, simulate_scene, write_scene
 from trackfuse.sim.world import PRESETS
 

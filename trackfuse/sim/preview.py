@@ -1,6 +1,6 @@
 """A preview video of a sequence folder with its ground truth drawn (for `make demo`).
 
-Reads the folder through trackfuse.datasets (frames from video.mp4 or img1/, or a grey canvas
+Reads the folder through trackfuse.io.datasets (frames from video.mp4 or img1/, or a grey canvas
 when it has none), and draws every gt box coloured by id: solid when at least half visible,
 thin when mostly hidden, with "id visibility" above it; detections as thin white boxes; the
 phone id over its owner's box when phones/owners.csv exists.
@@ -13,7 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from trackfuse import datasets as ds
+from trackfuse.io import datasets as ds
 
 
 def _colour(track_id: int) -> tuple[int, int, int]:

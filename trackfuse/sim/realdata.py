@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from trackfuse import datasets as ds
+from trackfuse.io import datasets as ds
 from trackfuse.sim.scene import phone_tables
 from trackfuse.sim.sensors import PhoneSignals, SensorConfig, synthesize_phone
 
@@ -108,7 +108,7 @@ def phones_for_sequence(
         config: the sensor model (default SensorConfig(smooth_s=0.5)).
 
     Returns:
-        imu, wifi tables (write them with trackfuse.datasets.write_imu / write_wifi), owners
+        imu, wifi tables (write them with trackfuse.io.datasets.write_imu / write_wifi), owners
         {phone_id: gt_id} and the PhoneSignals per phone id ("phone_<gt_id>").
 
     Raises:

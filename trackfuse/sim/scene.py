@@ -3,7 +3,7 @@
     scene = simulate_scene("campus", seed=1)          # arrays in memory, no pixels yet
     write_scene(scene, "out/campus-1", video=True)      # a sequence folder (sequence-format.md)
 
-Written files (all through trackfuse.datasets' atomic writers):
+Written files (all through trackfuse.io.datasets' atomic writers):
 - seqinfo.ini (video=video.mp4 when frames are rendered), camera.json (intrinsics, camera
   height and pitch; for the street preset's moving camera these hold at every frame: the car
   drives on flat ground at constant height and pitch, and only its ground position changes,
@@ -18,7 +18,7 @@ Written files (all through trackfuse.datasets' atomic writers):
   each phone's clock error; sim.json records the corrections).
 - sim.json: the simulator's metadata (not part of the sequence format): preset, seed, camera
   trajectory, occluders, people, per-phone clock_offset_s (camera time = file t +
-  clock_offset_s, trackfuse.phones' convention), holding pose and step frequency, and the
+  clock_offset_s, trackfuse.io.phones' convention), holding pose and step frequency, and the
   scene statistics (`scene_statistics`).
 
 Same preset, seed and frames give byte-identical text files (the video is deterministic too,
@@ -35,8 +35,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from trackfuse import datasets as ds
-from trackfuse.io_atomic import atomic_write_text
+from trackfuse.io import datasets as ds
+from trackfuse.io.atomic import atomic_write_text
 from trackfuse.sim.detections import DetectorConfig, SimDetections, simulate_detections
 from trackfuse.sim.sensors import PhoneSignals, SensorConfig, synthesize_phone
 from trackfuse.sim.visibility import GroundTruthFrames, ground_truth_frames

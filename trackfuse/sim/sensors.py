@@ -44,7 +44,7 @@ Wi-Fi model (receiver at the camera, measurements at `ftm_rate_hz` with timing j
 
 Clock: each phone's clock is off by e ~ U(-clock_offset_max_s, +clock_offset_max_s); its
 timestamps are written as true time + e + jitter. `PhoneSignals.clock_offset_s` = -e is the
-correction in trackfuse.phones' convention (camera time = file t + clock_offset).
+correction in trackfuse.io.phones' convention (camera time = file t + clock_offset).
 """
 
 from __future__ import annotations

@@ -90,7 +90,7 @@ def scene_stream(
             simulator's detector.
         seed: randomness of the depth noise and of the phone re-synthesis.
     """
-    from trackfuse.phones import PhoneStream
+    from trackfuse.io.phones import PhoneStream
     from trackfuse.sim.scene import phone_tables
 
     fps = float(scene.config.frame_rate)
@@ -127,7 +127,7 @@ def scene_stream(
 def stream_from_sequence(
     seq, *, min_visibility: float = 0.1, depth_rel_noise: float = 0.08, seed: int = 0
 ) -> SceneStream:
-    """A SceneStream of a sequence folder (`trackfuse.datasets.Sequence`) with gt, phones and
+    """A SceneStream of a sequence folder (`trackfuse.io.datasets.Sequence`) with gt, phones and
     owners: its gt boxes (visibility >= min_visibility where known) with gt/depth.txt times
     exp(N(0, depth_rel_noise)) as tracks (NaN depth without gt/depth.txt)."""
     gt = seq.gt
@@ -168,7 +168,7 @@ def stream_from_sequence(
 
 def _scene_camera(scene) -> object:
     """The intrinsics the scene's camera.json holds (as `write_scene` writes them)."""
-    from trackfuse.datasets import CameraModel
+    from trackfuse.io.datasets import CameraModel
 
     return CameraModel(**scene.world.camera.json_dict())
 
@@ -460,7 +460,7 @@ def run_experiments(
         "seconds": round(time.monotonic() - t0, 1),
         "sweeps": rows,
     }
-    from trackfuse.io_atomic import atomic_write_text
+    from trackfuse.io.atomic import atomic_write_text
 
     atomic_write_text(out / "association.json", json.dumps(doc, indent=2) + "\n")
     atomic_write_text(out / "association.md", _markdown(doc))

@@ -1,6 +1,6 @@
 """Phone dead-reckoning gap filler ("pdr"): bridges long occlusions along the path that the
 phone's gyroscope says the person walked, on the ground plane, behind the `Infiller`
-interface (trackfuse.infill).
+interface (trackfuse.fill.base).
 
 Why: linear interpolation in the image misses people who turn behind a wall; the error is
 almost all lateral. The phone measures when and how much its owner turns (the gyroscope
@@ -78,9 +78,9 @@ from numpy.typing import NDArray
 
 from trackfuse.association.imu_features import rolling_nanmean, vertical_acceleration, yaw_rate
 from trackfuse.channels import N_IMU
-from trackfuse.datasets import CameraModel
-from trackfuse.infill import InfillBatch, Infiller, InfillResult
-from trackfuse.infillers import KalmanInfiller, LinearInfiller, _check_bounds, _neighbours
+from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
+from trackfuse.fill.classic import KalmanInfiller, LinearInfiller, _check_bounds, _neighbours
+from trackfuse.io.datasets import CameraModel
 
 __all__ = ["PhoneBridgeInfiller", "foot_to_ground", "ground_to_image"]
 

@@ -22,7 +22,7 @@ sequence folder `OUT/<scene>_<YYYYMMDD_HHMMSS>/`:
   are empty. A frame whose channels are all 0 or NaN is a missing reading (no row). FTM comes
   from FTM_sync (nearest-timestamp fill) in millimetres and is written in metres; a range
   <= 0 or a negative std is missing, as is an RSSI of 0 or NaN. The `_li` (interpolated)
-  variants are not used: trackfuse.phones interpolates itself.
+  variants are not used: trackfuse.io.phones interpolates itself.
 - Dfv3 releases order IMU19 differently; pass `imu_order="dfv3"` to reorder
   (ACCEL, GRAV, LINEAR, QUAT, MAG, GYRO -> dfv4).
 
@@ -49,7 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from trackfuse.datasets import (
+from trackfuse.io.datasets import (
     CameraModel,
     DepthTable,
     GroundTruth,

@@ -12,7 +12,7 @@ given, so all-frame numbers add nothing):
 1. random obstruction (RMS masks, r ~ U(0,1), fixed seed, the same masks for every model):
    every baseline and LTrajDiff, mean +- std over the training seeds; the references linear,
    Kalman and, where the test windows have cameras, PDR (phone dead reckoning,
-   trackfuse.bridge, with each scene's camera);
+   trackfuse.fill.pdr, with each scene's camera);
 2. extremely short input: 10 of 50 and 1 of 50 frames seen (random positions, fixed seed);
 3. module ablation (w/o RMS, MFM, TAM, LEM, and w/o residual: diffusion over x_0 itself;
    w/o PDR base: the residual over the internal base; w/o size scale);
@@ -37,9 +37,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from trackfuse.infill import InfillBatch, Infiller, InfillResult
-from trackfuse.infillers import KalmanInfiller, LinearInfiller
-from trackfuse.io_atomic import atomic_write_text
+from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
+from trackfuse.fill.classic import KalmanInfiller, LinearInfiller
+from trackfuse.io.atomic import atomic_write_text
 from trackfuse.metrics.trajectory import iou_d, mse_t
 from trackfuse.predictor.checkpoint import DIFFUSION_MODELS, load_checkpoint, read_payload
 from trackfuse.predictor.infiller import PredictorInfiller
@@ -114,7 +114,7 @@ class WithCameras(Infiller):
 
 
 class PdrReference(Infiller):
-    """The phone-dead-reckoning filler alone (trackfuse.bridge.PhoneBridgeInfiller, default
+    """The phone-dead-reckoning filler alone (trackfuse.fill.pdr.PhoneBridgeInfiller, default
     settings), one per scene camera (`fill_with_cameras`; plain `fill` has no camera and so
     fills linearly); the frames it leaves NaN (past its 3 s extrapolation) come from `_linear`."""
 
@@ -124,7 +124,7 @@ class PdrReference(Infiller):
         return self.fill_with_cameras(batch, [None] * batch.shape[0])
 
     def fill_with_cameras(self, batch: InfillBatch, cameras: list) -> InfillResult:
-        from trackfuse.bridge import PhoneBridgeInfiller
+        from trackfuse.fill.pdr import PhoneBridgeInfiller
 
         out = np.full(batch.layouts.shape, np.nan)
         groups: dict[int, tuple[object, list[int]]] = {}
@@ -139,7 +139,7 @@ class PdrReference(Infiller):
         return InfillResult(out)
 
 
-# training-free references (trackfuse.infillers), with no gap or extrapolation limit; depth
+# training-free references (trackfuse.fill.classic), with no gap or extrapolation limit; depth
 # where they leave it NaN (no seen depth on one side) and Kalman's ends come from `_linear`;
 # "pdr" needs each window's camera (`evaluate` passes Windows.cameras)
 REFERENCE = {

@@ -51,7 +51,7 @@ from trackfuse.channels import (
     WIFI_CHANNELS,
     WIFI_HEADER,
 )
-from trackfuse.io_atomic import atomic_write_text, format_numbers
+from trackfuse.io.atomic import atomic_write_text, format_numbers
 from trackfuse.types import PhoneFrame
 
 __all__ = [

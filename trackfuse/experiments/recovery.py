@@ -17,7 +17,7 @@ and writes DIR/recovery.md, DIR/recovery.json and DIR/recovery.png.
 Rows (`CONFIGS`): camera-only; + linear interpolation; + Kalman smoothing (these three as
 ByteTrack outputs them: one id per tracker track); + linear + motion stitching
 (trackfuse.stitch, camera only); + phones (linear);
-+ phones + PDR (phone dead reckoning, trackfuse.bridge);
++ phones + PDR (phone dead reckoning, trackfuse.fill.pdr);
 + phones + LTrajDiff (when the shipped checkpoint exists; other learned fillers with
 `--checkpoint NAME=PATH`). Columns: HOTA, IDF1, IDSW, occluded_recall, occluded_iou (short and
 long gaps), IoU-D on hidden spans, and frames per second of the whole pipeline (tracker,
@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from trackfuse import boxes as bx
-from trackfuse.io_atomic import atomic_path, atomic_write_text
+from trackfuse.io.atomic import atomic_path, atomic_write_text
 from trackfuse.types import Source, Track
 
 __all__ = [
@@ -208,7 +208,7 @@ def run_config(
 
     Raises FileNotFoundError when the configuration's checkpoint is absent (callers report
     the row as not run)."""
-    from trackfuse.datasets import Sequence, write_tracks
+    from trackfuse.io.datasets import Sequence, write_tracks
     from trackfuse.pipeline import build_pipeline
 
     seq = Sequence.open(seq_dir)
@@ -340,7 +340,7 @@ def derive_mot17(
     Raises:
         FileNotFoundError: no seqinfo.ini or gt/gt.txt in `src`.
     """
-    from trackfuse import datasets as ds
+    from trackfuse.io import datasets as ds
     from trackfuse.sim.sensors import SensorConfig, synthesize_phone
 
     cfg = config or Mot17Derivation()
@@ -596,7 +596,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="simulated test scenes, presets cycling campus/street/crowd (default 3)",
     )
     p.add_argument("--frames", type=_positive, default=600, help="frames per simulated scene")
-    default_mot = Path(__file__).resolve().parents[2] / "shared" / "data" / "MOT17"
+    default_mot = Path(__file__).resolve().parents[3] / "shared" / "data" / "MOT17"
     p.add_argument(
         "--mot17",
         default=str(default_mot),

@@ -6,9 +6,9 @@ SEQ/seqinfo.ini  img1/ | video.mp4  camera.json  gt/gt.txt  gt/depth.txt  det/de
 ```
 `Sequence.open(path)` reads everything present (each optional file is None when absent);
 `write_sequence(path, info, ...)` writes what it is given. Every writer writes to a temporary
-file and renames it onto the target (trackfuse.io_atomic), so an interrupted write leaves the
-old file (or none), never half a file. The phone files live in trackfuse.phones and the frame
-I/O in trackfuse.video; both are re-exported here.
+file and renames it onto the target (trackfuse.io.atomic), so an interrupted write leaves the
+old file (or none), never half a file. The phone files live in trackfuse.io.phones and the frame
+I/O in trackfuse.io.video; both are re-exported here.
 
 Parsing is vectorised (np.loadtxt for the MOTChallenge text files, pandas for the phone CSVs).
 On bad input the error path re-scans the file and names the file, the 1-based line number
@@ -55,8 +55,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from trackfuse import boxes as bx
-from trackfuse.io_atomic import atomic_path, atomic_write_text, format_numbers
-from trackfuse.phones import (
+from trackfuse.io.atomic import atomic_path, atomic_write_text, format_numbers
+from trackfuse.io.phones import (
     ImuTable,
     PhoneSeries,
     PhoneStream,
@@ -68,13 +68,13 @@ from trackfuse.phones import (
     write_owners,
     write_wifi,
 )
-from trackfuse.types import Detections, Source, State, Track
-from trackfuse.video import (
+from trackfuse.io.video import (
     ImageFolderReader,
     VideoReader,
     VideoWriter,
     read_video_frames,
 )
+from trackfuse.types import Detections, Source, State, Track
 
 __all__ = [
     "CameraModel",

@@ -1,4 +1,4 @@
-"""The first two gap fillers behind the `Infiller` interface (trackfuse.infill).
+"""The first two gap fillers behind the `Infiller` interface (trackfuse.fill.base).
 
 - `LinearInfiller`: ByteTrack's offline post-process, straight lines between the two
   observations around each hidden span (optionally linear extrapolation past the ends).
@@ -21,8 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from trackfuse import kalman as kf
-from trackfuse.datasets import CameraModel
-from trackfuse.infill import InfillBatch, Infiller, InfillResult
+from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
+from trackfuse.io.datasets import CameraModel
 
 __all__ = ["KalmanInfiller", "LinearInfiller", "make_infiller"]
 
@@ -227,7 +227,7 @@ def make_infiller(
     spec: str, *, max_gap_s: float = 1.0, camera: CameraModel | None = None
 ) -> Infiller | None:
     """ "none" -> None, "linear" -> LinearInfiller, "kalman" -> KalmanInfiller, "pdr" ->
-    trackfuse.bridge.PhoneBridgeInfiller (phone dead reckoning on the ground plane).
+    trackfuse.fill.pdr.PhoneBridgeInfiller (phone dead reckoning on the ground plane).
 
     `camera` (the sequence's camera.json, with height_m and pitch_deg) is used by "pdr" only;
     without it (or without a camera height) "pdr" fills every span linearly, like "linear"
@@ -241,7 +241,7 @@ def make_infiller(
     if name == "kalman":
         return KalmanInfiller(max_gap_s=max_gap_s)
     if name == "pdr":
-        from trackfuse.bridge import PhoneBridgeInfiller
+        from trackfuse.fill.pdr import PhoneBridgeInfiller
 
         return PhoneBridgeInfiller(camera=camera, max_gap_s=max_gap_s)
     raise ValueError(f"unknown infiller {spec!r}; expected none, linear, kalman or pdr")

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from trackfuse.io_atomic import atomic_path
+from trackfuse.io.atomic import atomic_path
 
 __all__ = ["ImageFolderReader", "VideoReader", "VideoWriter", "read_video_frames"]
 
