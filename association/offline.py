@@ -195,7 +195,7 @@ def track_phone_scores(
     if not len(phones.ids):
         return out
     for i, tr in enumerate(tracks):
-        obs = (tr.state == State.OBSERVED) & (tr.frames >= 1) & (tr.frames <= n_frames)
+        obs = (tr.states == State.OBSERVED) & (tr.frames >= 1) & (tr.frames <= n_frames)
         if not obs.any():
             continue
         f0, f1 = int(tr.frames[obs][0]), int(tr.frames[obs][-1])
@@ -238,18 +238,18 @@ def assign_phones(
     if s.shape[1] > 1:
         runner = np.sort(s, axis=1)[:, -2]
     runner = np.maximum(runner, 0.0)
-    seen = [set(t.frames[t.state == State.OBSERVED].tolist()) for t in tracks]
+    seen = [set(t.frames[t.states == State.OBSERVED].tolist()) for t in tracks]
     taken: dict[int, list[int]] = {j: [] for j in range(len(phone_ids))}  # phone -> track rows
     out: dict[int, str] = {}
     rows, cols = np.nonzero(s >= cfg.accept_score)
     order = np.argsort(-s[rows, cols], kind="stable")
     for i, j in zip(rows[order].tolist(), cols[order].tolist()):
-        if tracks[i].track_id in out:
+        if tracks[i].id in out:
             continue
         if s[i, j] < s[i].max() or s[i, j] - runner[i] < cfg.margin:
             continue  # only a track's best phone, with a clear lead
         if any(len(seen[i] & seen[k]) > cfg.overlap_frames for k in taken[j]):
             continue
         taken[j].append(i)
-        out[tracks[i].track_id] = str(phone_ids[j])
+        out[tracks[i].id] = str(phone_ids[j])
     return out

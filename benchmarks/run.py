@@ -135,9 +135,9 @@ def run_trackfuse(
         ms[k] = (time.perf_counter() - t0) * 1e3
     f_out, i_out, b_out = [], [], []
     for tr in tracker.finalize(None):
-        seen = tr.state == State.OBSERVED
+        seen = tr.states == State.OBSERVED
         f_out.append(tr.frames[seen])
-        i_out.append(np.full(int(seen.sum()), tr.track_id))
+        i_out.append(np.full(int(seen.sum()), tr.id))
         b_out.append(xyxy_to_tlwh(tr.boxes[seen]))
     if not f_out:
         return (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4))), ms

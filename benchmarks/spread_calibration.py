@@ -49,7 +49,7 @@ def ratios(seq_dir: str | Path, infill: str, near: int) -> dict[str, list[float]
     for tr in pipe.finish():
         if tr.spread is None:
             continue
-        src = np.asarray(tr.source)
+        src = np.asarray(tr.sources)
         seen = tr.frames[src == int(Source.DETECTED)]
         for j in np.flatnonzero(src == int(Source.PREDICTED)):
             f, sp = int(tr.frames[j]), float(tr.spread[j, 0])

@@ -59,7 +59,7 @@ def test_a_track_never_seen_gives_no_evidence() -> None:
     rng = np.random.default_rng(2)
     tab = offline.phone_tables(_phone_frames(20, {"a": 8.0}, rng), np.arange(20) / FPS)
     t = _track(1, np.arange(1, 11), 8.0)
-    t.state[:] = State.OCCLUDED
+    t.states[:] = State.OCCLUDED
     assert offline.track_phone_scores([t], tab, CAM, frame_rate=FPS)[0, 0] == 0.0
     assert offline.assign_phones([t], np.zeros((1, 1)), tab.ids) == {}
 

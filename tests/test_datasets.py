@@ -180,14 +180,14 @@ def test_tracks_round_trip(tmp_path: Path) -> None:
     ]
     assert all(r[7:] == ["-1", "-1", "-1"] for r in rows)  # frame 5 is out of view: csv only
     assert csv.read_text().splitlines()[0] == ",".join(ds.TRACKS_CSV_HEADER)
-    back = {t.track_id: t for t in ds.read_tracks_csv(csv)}
+    back = {t.id: t for t in ds.read_tracks_csv(csv)}
     assert sorted(back) == [2, 7]
     for t in tracks:
-        b = back[t.track_id]
+        b = back[t.id]
         np.testing.assert_array_equal(b.frames, t.frames)
         np.testing.assert_allclose(b.layouts, t.layouts, rtol=0, atol=1e-9)
-        np.testing.assert_array_equal(b.state, t.state)
-        np.testing.assert_array_equal(b.source, t.source)
+        np.testing.assert_array_equal(b.states, t.states)
+        np.testing.assert_array_equal(b.sources, t.sources)
         np.testing.assert_array_equal(b.scores, t.scores)
         assert b.phone_id == t.phone_id
     f, i, tlwh, s = ds.read_mot_file(txt)

@@ -135,7 +135,7 @@ def test_hidden_track_with_phone_is_extended_until_the_phone_goes_silent() -> No
     assert len(tracks) == 1
     tr = tracks[0]
     assert tr.phone_id == "p1" and 38 <= tr.frames[-1] <= 40
-    assert (tr.source[tr.frames > 5] == Source.PREDICTED).all()
+    assert (tr.sources[tr.frames > 5] == Source.PREDICTED).all()
 
 
 def test_extension_stops_at_max_extend_and_without_phone() -> None:
@@ -425,8 +425,8 @@ def test_phone_logs_that_end_early_and_a_short_video(scene_dir: Path, tmp_path: 
     # (predicted frames after that are interior gaps, filled offline between observations)
     assert tracks
     for t in tracks:
-        late = t.frames[(t.source == Source.PREDICTED) & (t.frames > 75)]
-        assert (late < t.frames[t.state == State.OBSERVED].max()).all()
+        late = t.frames[(t.sources == Source.PREDICTED) & (t.frames > 75)]
+        assert (late < t.frames[t.states == State.OBSERVED].max()).all()
 
 
 def test_an_interrupted_run_leaves_the_previous_outputs_valid(
@@ -486,10 +486,10 @@ def test_finish_stitches_tracks_of_the_same_phone_and_fills_the_gap() -> None:
     joined = _stitch_run(True, SamePhone())
     assert len(joined) == 1
     tr = joined[0]
-    assert tr.track_id == apart[0].track_id and tr.phone_id == "p1"
+    assert tr.id == apart[0].id and tr.phone_id == "p1"
     np.testing.assert_array_equal(tr.frames, np.arange(1, 71))
     gap = (tr.frames >= 11) & (tr.frames <= 55)
-    assert (tr.source[gap] == Source.PREDICTED).all() and (tr.state[gap] == State.OCCLUDED).all()
+    assert (tr.sources[gap] == Source.PREDICTED).all() and (tr.states[gap] == State.OCCLUDED).all()
     # linear between the observations around the gap: x1 = 50 + 8 k (to the filter's lag)
     np.testing.assert_allclose(tr.boxes[gap, 0], 50.0 + 8.0 * tr.frames[gap], atol=6.0)
     # different phones are never joined
@@ -518,17 +518,17 @@ def test_stitching_puts_a_track_into_a_hidden_span_of_an_older_one() -> None:
     head.layouts[10:40, 1] += 50.0  # the old predictions: wrong, to be replaced
     f2 = np.arange(21, 31)
     (out,) = pipe._stitch([head, _hand_track(2, f2, np.ones(10, bool), "p1")])
-    assert out.track_id == 1 and out.phone_id == "p1"
+    assert out.id == 1 and out.phone_id == "p1"
     np.testing.assert_array_equal(out.frames, f1)
     mid = (out.frames >= 21) & (out.frames <= 30)
-    assert (out.state[mid] == State.OBSERVED).all()
+    assert (out.states[mid] == State.OBSERVED).all()
     between = ((out.frames > 10) & (out.frames < 21)) | ((out.frames > 30) & (out.frames < 41))
-    assert (out.source[between] == Source.PREDICTED).all()
+    assert (out.sources[between] == Source.PREDICTED).all()
     np.testing.assert_allclose(out.layouts[between, 1], 200.0)  # refilled, not the old guess
     # Seen during the other track's observed frames: a different person, kept apart.
     f3 = np.arange(5, 15)
     both = pipe._stitch([head, _hand_track(3, f3, np.ones(10, bool), "p1")])
-    assert sorted(t.track_id for t in both) == [1, 3]
+    assert sorted(t.id for t in both) == [1, 3]
 
 
 def test_spread_calibration_benchmark_scores_predicted_boxes(scene_dir: Path) -> None:

@@ -150,10 +150,10 @@ def test_finish_joins_a_fragment_by_motion_and_fills_the_gap() -> None:
     joined = _run(hidden, stitch=True)
     assert len(joined) == 1
     tr = joined[0]
-    assert tr.track_id == min(t.track_id for t in apart)
+    assert tr.id == min(t.id for t in apart)
     np.testing.assert_array_equal(tr.frames, np.arange(1, 121))
     gap = (tr.frames >= 21) & (tr.frames < 66)
-    assert (tr.source[gap] == Source.PREDICTED).all()
+    assert (tr.sources[gap] == Source.PREDICTED).all()
     # the filled boxes lie on the walker's line
     x = 50.0 + 6.0 * tr.frames[gap] + 20.0
     np.testing.assert_allclose(tr.layouts[gap, 0], x, atol=6.0)

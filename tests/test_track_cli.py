@@ -44,12 +44,12 @@ def test_track_one_sequence_writes_tracks_and_fills_the_gap(tmp_path, capsys) ->
     assert rc == 0
     assert (out / "tracks.txt").is_file() and (out / "tracks.csv").is_file()
     assert "walk: 40 frames, 2 tracks" in capsys.readouterr().out
-    tracks = {t.track_id: t for t in read_tracks_csv(out / "tracks.csv")}
+    tracks = {t.id: t for t in read_tracks_csv(out / "tracks.csv")}
     assert sorted(tracks) == [1, 2]
     a = tracks[1]
     assert a.frames.tolist() == list(range(1, 41))  # one id through the gap
     gap = (a.frames >= 15) & (a.frames < 20)
-    assert (a.source[gap] == Source.PREDICTED).all() and (a.state[gap] == State.OCCLUDED).all()
+    assert (a.sources[gap] == Source.PREDICTED).all() and (a.states[gap] == State.OCCLUDED).all()
     expected_left = 60.0 + 8.0 * a.frames[gap]
     np.testing.assert_allclose(a.boxes[gap, 0], expected_left, atol=2.0)
     rows = np.loadtxt(out / "tracks.txt", delimiter=",")
@@ -61,8 +61,8 @@ def test_infill_none_keeps_kalman_boxes(tmp_path) -> None:
     _write_seq(seq, "walk")
     run = track_sequence(seq, tmp_path / "o", infill="none", progress=False)
     assert run.tracks == 2 and run.tracker_ms_median > 0
-    t = {t.track_id: t for t in read_tracks_csv(tmp_path / "o" / "tracks.csv")}[1]
-    assert (t.source[(t.frames >= 15) & (t.frames < 20)] == Source.KALMAN).all()
+    t = {t.id: t for t in read_tracks_csv(tmp_path / "o" / "tracks.csv")}[1]
+    assert (t.sources[(t.frames >= 15) & (t.frames < 20)] == Source.KALMAN).all()
 
 
 def test_no_stitch_takes_the_tracker_path_and_stitch_the_pipeline(tmp_path, capsys) -> None:
@@ -108,7 +108,7 @@ def test_image_detector_on_a_video_sequence(tmp_path) -> None:
     run = track_sequence(seq, tmp_path / "o", detector="mog2", video=True, progress=False)
     assert run.tracks == 1 and run.video is not None and run.video.is_file()
     (t,) = read_tracks_csv(tmp_path / "o" / "tracks.csv")
-    late = (t.frames >= 40) & (t.state == State.OBSERVED)
+    late = (t.frames >= 40) & (t.states == State.OBSERVED)
     assert late.any()
     np.testing.assert_allclose(t.boxes[late, 0], 20 + 3 * (t.frames[late] - 1), atol=10.0)
 

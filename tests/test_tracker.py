@@ -72,7 +72,7 @@ def test_tentative_birth_is_confirmed_by_a_second_hit_and_kept_from_its_first_fr
     assert out.ids.tolist() == [1]  # birth of a tentative track: not output yet
     out = trk.update(dets((walker(2), 0.9), (box(500), 0.9)))
     assert sorted(out.ids.tolist()) == [1, 2]  # second hit: confirmed
-    tracks = {t.track_id: t for t in trk.finalize()}
+    tracks = {t.id: t for t in trk.finalize()}
     assert tracks[2].frames.tolist() == [2, 3]  # offline history includes the birth frame
 
 
@@ -83,7 +83,7 @@ def test_one_frame_false_positive_never_becomes_a_track() -> None:
     for k in range(2, 5):
         out = trk.update(dets((walker(k), 0.9)))
         assert out.ids.tolist() == [1]
-    assert [t.track_id for t in trk.finalize()] == [1]
+    assert [t.id for t in trk.finalize()] == [1]
 
 
 def test_low_score_detection_rescues_a_track_but_starts_none() -> None:
@@ -116,14 +116,14 @@ def test_occlusion_and_recovery_with_the_same_id_then_gap_filled() -> None:
     assert states[8:13] == [State.OCCLUDED] * 5 and states[13] == State.OBSERVED
     (track,) = trk.finalize(LinearInfiller(max_gap_s=1.0))
     assert track.frames.tolist() == list(range(1, 21))
-    assert (track.source[8:13] == Source.PREDICTED).all()
-    assert (track.state[8:13] == State.OCCLUDED).all()
+    assert (track.sources[8:13] == Source.PREDICTED).all()
+    assert (track.states[8:13] == State.OCCLUDED).all()
     # The straight line between observations is the walker's true path.
     truth = bx.xyxy_to_cxcywh(np.array([walker(k) for k in range(8, 13)]))
     np.testing.assert_allclose(track.layouts[8:13, :4], truth, atol=3.0)
     # Without an infiller the hidden frames keep their Kalman boxes.
     (plain,) = trk.finalize()
-    assert (plain.source[8:13] == Source.KALMAN).all()
+    assert (plain.sources[8:13] == Source.KALMAN).all()
 
 
 def test_death_after_the_buffer_gives_a_new_id() -> None:
@@ -146,7 +146,7 @@ def test_death_after_the_buffer_gives_a_new_id() -> None:
     for _ in range(3):
         kept.update(dets())
     (t,) = kept.finalize()
-    assert len(t) == 8 and (t.state[5:] == State.OCCLUDED).all()
+    assert len(t) == 8 and (t.states[5:] == State.OCCLUDED).all()
 
 
 def test_buffer_is_in_seconds_not_frames() -> None:
@@ -329,7 +329,7 @@ def test_small_frame_path_gives_bit_identical_tracks(monkeypatch, fuse_score: bo
             assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True)
     assert len(outs["python"][-1]) == len(outs["numpy"][-1]) > 3
     for a, b in zip(outs["python"][-1], outs["numpy"][-1]):
-        assert a.track_id == b.track_id
+        assert a.id == b.id
         assert np.array_equal(a.layouts, b.layouts, equal_nan=True)
         assert np.array_equal(a.frames, b.frames)
 
@@ -431,16 +431,16 @@ def test_identity_hook_assigns_phones_and_reidentifies_after_removal() -> None:
     batch = recorder.batches[0]
     assert batch.phone is not None and batch.phone.shape[:2] == batch.mask.shape
     np.testing.assert_allclose(batch.phone[0, :, 19], 5.0)  # p0's FTM range, every frame
-    assert track.track_id == 1 and track.phone_id == "p0"
+    assert track.id == 1 and track.phone_id == "p0"
     assert track.frames.tolist() == list(range(1, 61))
     # The 3 s gap (Kalman frames while lost, nothing once removed) is filled as predicted.
-    assert (track.source[10:40] == Source.PREDICTED).all()
-    assert (track.state[10:40] != State.OBSERVED).all()
+    assert (track.sources[10:40] == Source.PREDICTED).all()
+    assert (track.states[10:40] != State.OBSERVED).all()
     truth = bx.xyxy_to_cxcywh(np.array([walker(k, speed=20.0) for k in range(10, 40)]))
     np.testing.assert_allclose(track.layouts[10:40, 0], truth[:, 0], atol=2.0)
     # Without a filler the frames after the removal have no box and are left out.
     (plain,) = trk.finalize()
-    assert plain.track_id == 1 and 20 < len(plain) < 60
+    assert plain.id == 1 and 20 < len(plain) < 60
 
 
 def test_hook_mapping_errors_are_loud() -> None:
@@ -465,10 +465,10 @@ def test_filled_frames_get_their_state_from_the_filled_box() -> None:
         trk.update(dets())
     (track,) = trk.finalize(LinearInfiller(extrapolate=True, max_extrapolate_s=2.0))
     tail = slice(15, 25)
-    assert (track.source[tail] == Source.PREDICTED).all()
+    assert (track.sources[tail] == Source.PREDICTED).all()
     cx = track.layouts[tail, 0]
     np.testing.assert_allclose(cx, 590 + 10 * np.arange(1, 11), atol=0.5)  # filtered boxes
     inside = (np.minimum(cx + 20, W) - np.maximum(cx - 20, 0)).clip(0) / 40.0
     expected = np.where(inside < 0.5, State.OUT_OF_VIEW, State.OCCLUDED)
-    np.testing.assert_array_equal(track.state[tail], expected)
+    np.testing.assert_array_equal(track.states[tail], expected)
     assert (expected == State.OUT_OF_VIEW).any() and (expected == State.OCCLUDED).any()

@@ -238,7 +238,7 @@ def test_lost_track_is_not_refound_on_a_person_its_phone_contradicts(
     assert 1 not in outs[10].observed.ids.tolist()  # B's box is not given to A's track
     assert id_at(outs[23], 200.0) != 1  # B is someone else
     assert id_at(outs[23], 330.0) == 1  # A re-found under its own id
-    phone_of = {t.track_id: t.phone_id for t in trk.finalize()}
+    phone_of = {t.id: t.phone_id for t in trk.finalize()}
     assert phone_of[1] == "phone-A" and phone_of[id_at(outs[23], 200.0)] == "phone-B"
     # The lost-track term has its own weight: at 0 the re-finding is camera-only again.
     outs, _ = run(RangeHook(drop_when_hidden=drop_when_hidden), phone_cost_lost_weight=0.0)

@@ -114,10 +114,10 @@ def frame_rows(tracks: list[Track]) -> dict[int, tuple[NDArray, ...]]:
     if not tracks:
         return {}
     frames = np.concatenate([t.frames for t in tracks])
-    ids = np.concatenate([np.full(len(t), t.track_id, np.int64) for t in tracks])
+    ids = np.concatenate([np.full(len(t), t.id, np.int64) for t in tracks])
     lay = np.concatenate([t.layouts for t in tracks])
-    state = np.concatenate([t.state for t in tracks])
-    source = np.concatenate([t.source for t in tracks])
+    state = np.concatenate([t.states for t in tracks])
+    source = np.concatenate([t.sources for t in tracks])
     phone = np.concatenate([np.full(len(t), t.phone_id or "", dtype=object) for t in tracks])
     spread = np.concatenate(
         [t.spread if t.spread is not None else np.full((len(t), 5), np.nan) for t in tracks]

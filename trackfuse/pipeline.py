@@ -661,7 +661,7 @@ class Pipeline:
                 no whole tracks, only the per-frame results of `step`.
         """
         tracks = self.tracker.finalize(self.infiller)
-        by_id = {t.track_id: t for t in tracks}
+        by_id = {t.id: t for t in tracks}
         out = []
         for tid in sorted(set(by_id) | set(self._extended)):
             ext = self._extended.get(tid, {})
@@ -683,8 +683,8 @@ class Pipeline:
                     frames[order],
                     np.r_[base.layouts, np.array([r.layout for r in rows])][order],
                     np.r_[base.scores, [r.score for r in rows]][order],
-                    np.r_[base.state, [r.state for r in rows]].astype(np.int8)[order],
-                    np.r_[base.source, [r.source for r in rows]].astype(np.int8)[order],
+                    np.r_[base.states, [r.state for r in rows]].astype(np.int8)[order],
+                    np.r_[base.sources, [r.source for r in rows]].astype(np.int8)[order],
                     phone_id=base.phone_id or (rows[-1].phone or None),
                     spread=np.r_[sp_base, np.array([r.spread for r in rows])][order],
                 )
@@ -712,24 +712,24 @@ class Pipeline:
             tracks, tables, self.matcher.camera, config=cfg, frame_rate=self.matcher.frame_rate
         )
         got = offline.assign_phones(tracks, scores, tables.ids, config=cfg)
-        return [dataclasses.replace(t, phone_id=got.get(t.track_id)) for t in tracks]
+        return [dataclasses.replace(t, phone_id=got.get(t.id)) for t in tracks]
 
     def _stitch(self, tracks: list[Track]) -> list[Track]:
         """Join time-disjoint tracks of the same phone; fill their gaps in one batched call."""
         times = np.asarray(self._times, np.float64)
         by_phone: dict[str, list[Track]] = {}
         for t in tracks:
-            if t.phone_id and (t.state == State.OBSERVED).any():
+            if t.phone_id and (t.states == State.OBSERVED).any():
                 by_phone.setdefault(t.phone_id, []).append(t)
-        result = {t.track_id: t for t in tracks}
+        result = {t.id: t for t in tracks}
         gone: set[int] = set()
         joined: set[int] = set()
         for group in by_phone.values():
             group.sort(key=lambda t: int(t.frames[0]))
             head = group[0]
             for nxt in group[1:]:
-                seen = head.frames[head.state == State.OBSERVED]
-                n_seen = nxt.frames[nxt.state == State.OBSERVED]
+                seen = head.frames[head.states == State.OBSERVED]
+                n_seen = nxt.frames[nxt.states == State.OBSERVED]
                 start, last = int(nxt.frames[0]), int(n_seen[-1])
                 before, after = seen[seen < start], seen[seen > last]
                 max_gap = self.config.stitch_max_gap_s
@@ -746,16 +746,16 @@ class Pipeline:
                 end = int(before[-1])
                 resume = int(after[0]) if len(after) else None
                 head = _concat_tracks(head, nxt, end, resume, last)
-                result[head.track_id] = head
-                gone.add(nxt.track_id)
-                joined.add(head.track_id)
+                result[head.id] = head
+                gone.add(nxt.id)
+                joined.add(head.id)
         if not joined:
             return tracks
-        out = [result[t.track_id] for t in tracks if t.track_id not in gone]
+        out = [result[t.id] for t in tracks if t.id not in gone]
         if self.infiller is not None:
-            todo = [t for t in out if t.track_id in joined]
-            done = {t.track_id: t for t in self._fill_holes(todo, times)}
-            out = [done.get(t.track_id, t) for t in out]
+            todo = [t for t in out if t.id in joined]
+            done = {t.id: t for t in self._fill_holes(todo, times)}
+            out = [done.get(t.id, t) for t in out]
         return out
 
     def _stitch_motion(self, tracks: list[Track]) -> list[Track]:
@@ -781,17 +781,17 @@ class Pipeline:
                 if times[first - 1] - times[last - 1] > fill_max and not (
                     head.phone_id or nxt.phone_id
                 ):
-                    unfilled.setdefault(head.track_id, []).append((last, first))
+                    unfilled.setdefault(head.id, []).append((last, first))
                 head = _concat_tracks(head, nxt, last)
-                gone.add(nxt.track_id)
-            result[head.track_id] = head
+                gone.add(nxt.id)
+            result[head.id] = head
         self.motion_links += len(links)
-        out = [result.get(t.track_id, t) for t in tracks if t.track_id not in gone]
+        out = [result.get(t.id, t) for t in tracks if t.id not in gone]
         if self.infiller is not None:
-            done = {t.track_id: t for t in self._fill_holes(list(result.values()), times)}
+            done = {t.id: t for t in self._fill_holes(list(result.values()), times)}
             for tid, gaps in unfilled.items():
                 done[tid] = _without_frames(done[tid], gaps)
-            out = [done.get(t.track_id, t) for t in out]
+            out = [done.get(t.id, t) for t in out]
         return out
 
     def _fill_holes(self, tracks: list[Track], times: F64) -> list[Track]:
@@ -806,7 +806,7 @@ class Pipeline:
         for i, (tr, span) in enumerate(zip(tracks, spans)):
             n = len(span)
             pos = tr.frames - span[0]
-            obs = tr.state == State.OBSERVED
+            obs = tr.states == State.OBSERVED
             lay[i, pos[obs]] = tr.layouts[obs]
             mask[i, pos[obs]] = True
             valid[i, :n] = True
@@ -857,12 +857,12 @@ class Pipeline:
         states = np.array([self._state_of(x) for x in new_lay], np.int8)
         last_score = track.scores[np.searchsorted(track.frames, span[h]) - 1]
         return Track(
-            track.track_id,
+            track.id,
             frames[order],
             np.r_[track.layouts, new_lay][order],
             np.r_[track.scores, last_score][order],
-            np.r_[track.state, states].astype(np.int8)[order],
-            np.r_[track.source, np.full(len(h), Source.PREDICTED)].astype(np.int8)[order],
+            np.r_[track.states, states].astype(np.int8)[order],
+            np.r_[track.sources, np.full(len(h), Source.PREDICTED)].astype(np.int8)[order],
             phone_id=track.phone_id,
             spread=np.r_[_spread_of(track), new_sp][order],
         )
@@ -1150,7 +1150,7 @@ def _spread_of(track: Track) -> F64:
     if track.spread is not None:
         return track.spread
     return np.where(
-        (track.source == Source.DETECTED)[:, None], 0.0, np.full((len(track), 5), np.nan)
+        (track.sources == Source.DETECTED)[:, None], 0.0, np.full((len(track), 5), np.nan)
     )
 
 
@@ -1168,12 +1168,12 @@ def _concat_tracks(
     frames = np.r_[a.frames[keep], b.frames[take]]
     order = np.argsort(frames, kind="stable")
     return Track(
-        a.track_id,
+        a.id,
         frames[order],
         np.r_[a.layouts[keep], b.layouts[take]][order],
         np.r_[a.scores[keep], b.scores[take]][order],
-        np.r_[a.state[keep], b.state[take]].astype(np.int8)[order],
-        np.r_[a.source[keep], b.source[take]].astype(np.int8)[order],
+        np.r_[a.states[keep], b.states[take]].astype(np.int8)[order],
+        np.r_[a.sources[keep], b.sources[take]].astype(np.int8)[order],
         phone_id=(a.phone_id if resume is not None else b.phone_id) or a.phone_id,
         spread=np.r_[_spread_of(a)[keep], _spread_of(b)[take]][order],
     )
@@ -1186,8 +1186,8 @@ def _track_rows(track: Track, keep: NDArray[np.bool_]) -> Track:
         frames=track.frames[keep],
         layouts=track.layouts[keep],
         scores=track.scores[keep],
-        state=track.state[keep],
-        source=track.source[keep],
+        states=track.states[keep],
+        sources=track.sources[keep],
         spread=None if track.spread is None else track.spread[keep],
     )
 

@@ -148,7 +148,7 @@ class TrackEnds:
 
 def _observed(track: Track) -> NDArray[np.bool_]:
     """(F,) True on the track's detected frames with a finite box."""
-    return (track.source == Source.DETECTED) & np.isfinite(track.layouts[:, :4]).all(axis=1)
+    return (track.sources == Source.DETECTED) & np.isfinite(track.layouts[:, :4]).all(axis=1)
 
 
 def _predict(ends: TrackEnds, starts: TrackEnds, ii: NDArray, jj: NDArray) -> tuple[F64, F64]:
@@ -395,7 +395,7 @@ def chains(links: list[tuple[int, int]], n: int) -> list[list[int]]:
 
 def observed_span(track: Track) -> tuple[int, int]:
     """First and last observed frame numbers of a track."""
-    f = track.frames[track.source == Source.DETECTED]
+    f = track.frames[track.sources == Source.DETECTED]
     if len(f) == 0:
         f = track.frames
     return int(f[0]), int(f[-1])

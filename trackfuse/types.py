@@ -257,22 +257,22 @@ class Track:
     """One track's whole history.
 
     Attributes:
-        track_id: the tracker's id (positive int).
+        id: the tracker's id (positive int).
         frames: (F,) frame numbers (1-based), strictly increasing.
         layouts: (F, 5) [cx, cy, w, h, depth] (depth NaN where unknown).
         scores: (F,) detection score where detected, else the last detected score.
-        state: (F,) int8 `State` codes.
-        source: (F,) int8 `Source` codes.
+        states: (F,) int8 `State` codes.
+        sources: (F,) int8 `Source` codes.
         phone_id: the phone matched to this track, or None.
         spread: optional (F, 5) per-frame standard deviation of a predicted layout.
     """
 
-    track_id: int
+    id: int
     frames: NDArray[np.int64]
     layouts: NDArray[np.float64]
     scores: NDArray[np.float64]
-    state: NDArray[np.int8]
-    source: NDArray[np.int8]
+    states: NDArray[np.int8]
+    sources: NDArray[np.int8]
     phone_id: str | None = None
     spread: NDArray[np.float64] | None = None
 
@@ -281,17 +281,17 @@ class Track:
         f = len(self.frames)
         self.layouts = _float_array("Track.layouts", self.layouts, (5,), f)
         self.scores = _float_array("Track.scores", self.scores, (), f)
-        self.state = np.asarray(self.state, dtype=np.int8).reshape(-1)
-        self.source = np.asarray(self.source, dtype=np.int8).reshape(-1)
-        if len(self.state) != f or len(self.source) != f:
-            raise ValueError(f"Track.state and Track.source must have shape ({f},)")
+        self.states = np.asarray(self.states, dtype=np.int8).reshape(-1)
+        self.sources = np.asarray(self.sources, dtype=np.int8).reshape(-1)
+        if len(self.states) != f or len(self.sources) != f:
+            raise ValueError(f"Track.states and Track.sources must have shape ({f},)")
         if f > 1 and (np.diff(self.frames) <= 0).any():
-            raise ValueError(f"Track {self.track_id}: frames must be strictly increasing")
-        if not set(np.unique(self.state).tolist()) <= {s.value for s in State}:
-            raise ValueError(f"Track {self.track_id}: unknown state codes {np.unique(self.state)}")
-        if not set(np.unique(self.source).tolist()) <= {s.value for s in Source}:
+            raise ValueError(f"Track {self.id}: frames must be strictly increasing")
+        if not set(np.unique(self.states).tolist()) <= {s.value for s in State}:
+            raise ValueError(f"Track {self.id}: unknown state codes {np.unique(self.states)}")
+        if not set(np.unique(self.sources).tolist()) <= {s.value for s in Source}:
             raise ValueError(
-                f"Track {self.track_id}: unknown source codes {np.unique(self.source)}"
+                f"Track {self.id}: unknown source codes {np.unique(self.sources)}"
             )
         if self.spread is not None:
             self.spread = _float_array("Track.spread", self.spread, (5,), f)
@@ -302,7 +302,7 @@ class Track:
     @property
     def mask(self) -> NDArray[np.bool_]:
         """(F,) True where the camera saw the track (state observed)."""
-        return self.state == State.OBSERVED
+        return self.states == State.OBSERVED
 
     @property
     def boxes(self) -> NDArray[np.float64]:

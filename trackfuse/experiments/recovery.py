@@ -98,7 +98,7 @@ def _track_arrays(tracks: list[Track], image_size: tuple[float, float]) -> tuple
     if not tracks:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros(0, object)
     frames = np.concatenate([t.frames for t in tracks])
-    ids = np.concatenate([np.full(len(t), t.track_id, np.int64) for t in tracks])
+    ids = np.concatenate([np.full(len(t), t.id, np.int64) for t in tracks])
     lay = np.concatenate([t.layouts for t in tracks])
     phone = np.concatenate([np.full(len(t), t.phone_id or "", dtype=object) for t in tracks])
     keep = bx.inside_image(bx.layout_to_xyxy(lay), *image_size)
@@ -129,9 +129,9 @@ def hidden_iou_d(seq: Any, tracks: list[Track], *, match_iou: float = 0.5) -> tu
     g_xyxy = bx.tlwh_to_xyxy(gt.tlwh[order])
     g_lay = bx.tlwh_to_layout(gt.tlwh[order], depth[order])
     frames = np.concatenate([t.frames for t in tracks])
-    tids = np.concatenate([np.full(len(t), t.track_id, np.int64) for t in tracks])
+    tids = np.concatenate([np.full(len(t), t.id, np.int64) for t in tracks])
     lay = np.concatenate([t.layouts for t in tracks])
-    src = np.concatenate([t.source for t in tracks])
+    src = np.concatenate([t.sources for t in tracks])
     pred = src == Source.PREDICTED
     if not pred.any():
         return float("nan"), 0

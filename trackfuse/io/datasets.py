@@ -780,12 +780,12 @@ def write_tracks(
     out = Path(out_dir)
     width, height = image_size
     if len(tracks):
-        ids = np.concatenate([np.full(len(t), t.track_id, np.int64) for t in tracks])
+        ids = np.concatenate([np.full(len(t), t.id, np.int64) for t in tracks])
         frames = np.concatenate([t.frames for t in tracks])
         layouts = np.concatenate([t.layouts for t in tracks])
         scores = np.concatenate([t.scores for t in tracks])
-        state = np.concatenate([t.state for t in tracks])
-        source = np.concatenate([t.source for t in tracks])
+        state = np.concatenate([t.states for t in tracks])
+        source = np.concatenate([t.sources for t in tracks])
         phone = np.concatenate([np.full(len(t), t.phone_id or "", dtype=object) for t in tracks])
     else:
         ids = frames = np.zeros(0, np.int64)

@@ -228,7 +228,7 @@ def evaluate_folder(
         if with_phone:
             phone_rows = (
                 np.concatenate([t.frames for t in tracks_list]),
-                np.concatenate([np.full(len(t), t.track_id) for t in tracks_list]),
+                np.concatenate([np.full(len(t), t.id) for t in tracks_list]),
                 np.concatenate(
                     [np.full(len(t), t.phone_id or "", dtype=object) for t in tracks_list]
                 ),
