@@ -7,6 +7,7 @@ experiment suite in `trackfuse.experiments.association`; neither is imported her
 from trackfuse.association.assignment import linear_assignment
 from trackfuse.association.costs import (
     CombinedCost,
+    RangeCostConfig,
     TermCost,
     combine_costs,
     motion_cost,
@@ -14,20 +15,21 @@ from trackfuse.association.costs import (
     rssi_cost,
     turn_cost,
 )
-from trackfuse.association.geometry import PinholeCamera, ground_positions, track_range
 from trackfuse.association.matcher import (
     LearnedCost,
     MatcherConfig,
     PhoneMatcher,
     phone_frame_from_arrays,
 )
+from trackfuse.geometry import CameraModel, ground_positions, track_range
 
 __all__ = [
     "CombinedCost",
     "LearnedCost",
     "MatcherConfig",
     "PhoneMatcher",
-    "PinholeCamera",
+    "CameraModel",
+    "RangeCostConfig",
     "TermCost",
     "combine_costs",
     "ground_positions",

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from trackfuse.association.imu_features import wrap_angle
+from trackfuse.config import Config, bounded
 
 F64 = NDArray[np.float64]
 
@@ -43,6 +44,45 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "rssi": 0.15,
     "learned": 0.0,
 }
+
+
+@dataclass(frozen=True, kw_only=True)
+class RangeCostConfig(Config):
+    """The tuned constants of the range terms (`range_cost`, `range_bias_cost`).
+
+    Attributes:
+        track_rel_std: camera range error per metre of range (depth error grows with it).
+        track_abs_std: camera range error at any range, m.
+        default_ftm_std: FTM std where a reading reports none, m.
+        min_ftm_std: floor of the reported FTM std, m (phones under-report it).
+        stale_speed_mps: how fast a walker moves while a Wi-Fi reading ages: its age adds
+            (stale_speed_mps * wifi_age)^2 to the variance.
+        nlos_excess_m: `range_cost`: extra std (in quadrature) when the FTM range is the
+            longer (a blocked line of sight lengthens FTM, never shortens it). Raising it
+            tolerates more blocking and tells near from far less well.
+        nlos_bias_m: `range_bias_cost`: extra mean lengthening tolerated (crowds).
+        bias_floor_m: `range_bias_cost`: a phone's constant ranging offset, absorbed. Raising
+            it tolerates worse-calibrated phones and separates people at similar ranges less.
+        clip_sigmas: `range_bias_cost`: residuals are clipped at this many sigma, so a
+            non-line-of-sight reading shifts the mean by at most that.
+        loss_scale: Cauchy scale of the normalised residual (`robust_loss`).
+
+    Larger stds make the terms more tolerant and less discriminative.
+    """
+
+    track_rel_std: float = bounded(0.05, 0.0, 1.0, "camera range std per metre")
+    track_abs_std: float = bounded(0.3, 0.0, 100.0, "camera range std, m")
+    default_ftm_std: float = bounded(1.0, 0.0, 100.0, "FTM std where none is reported, m")
+    min_ftm_std: float = bounded(0.3, 0.0, 100.0, "floor of the FTM std, m")
+    stale_speed_mps: float = bounded(1.4, 0.0, 100.0, "walking speed ageing a reading, m/s")
+    nlos_excess_m: float = bounded(1.5, 0.0, 1e6, "extra std of a longer FTM range, m")
+    nlos_bias_m: float = bounded(2.0, 0.0, 1e6, "tolerated mean FTM lengthening, m")
+    bias_floor_m: float = bounded(0.3, 0.0, 1e6, "tolerated constant FTM offset, m")
+    clip_sigmas: float = bounded(3.0, 1e-3, 1e6, "residual clip of the bias term, sigma")
+    loss_scale: float = bounded(2.0, 1e-9, 1e9, "Cauchy scale")
+
+
+_DEFAULT_RANGE = RangeCostConfig()
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,34 +138,30 @@ def _range_inputs(
     ftm_range: ArrayLike,
     ftm_std: ArrayLike | None,
     wifi_age: ArrayLike | None,
-    *,
-    track_rel_std: float,
-    track_abs_std: float,
-    default_ftm_std: float,
-    min_ftm_std: float,
-    stale_speed_mps: float,
+    cfg: RangeCostConfig,
 ) -> tuple[F64, F64, NDArray[np.bool_], NDArray[np.bool_], F64]:
     """Checked inputs of the range terms and their combined variance.
 
     Returns track range (N, T), FTM range (P, T), which track frames (N, T) and FTM readings
-    (P, T) are usable, and sigma^2 (N, P, T) = std_ftm^2 (raised to `min_ftm_std`,
-    `default_ftm_std` where missing) + (track_rel_std r_track)^2 + track_abs_std^2 +
-    (stale_speed_mps * wifi_age)^2, in m^2.
+    (P, T) are usable, and sigma^2 (N, P, T) = std_ftm^2 (raised to `cfg.min_ftm_std`,
+    `cfg.default_ftm_std` where missing) + (cfg.track_rel_std r_track)^2 +
+    cfg.track_abs_std^2 + (cfg.stale_speed_mps * wifi_age)^2, in m^2.
     """
     tr = _as2("track_range", track_range)
     t = tr.shape[1]
     fr = _as2("ftm_range", ftm_range, t)
+    default_ftm_std = cfg.default_ftm_std
     fs = np.full_like(fr, default_ftm_std) if ftm_std is None else _as2("ftm_std", ftm_std, t)
-    fs = np.where(np.isfinite(fs) & (fs > 0), np.maximum(fs, min_ftm_std), default_ftm_std)
+    fs = np.where(np.isfinite(fs) & (fs > 0), np.maximum(fs, cfg.min_ftm_std), default_ftm_std)
     age = np.zeros_like(fr) if wifi_age is None else _as2("wifi_age", wifi_age, t)
     age = np.where(np.isfinite(age) & (age > 0), age, 0.0)
     ok_f = np.isfinite(fr) & (fr >= 0)
     ok_t = np.isfinite(tr) & (tr > 0)
     var = (
         fs[None] ** 2
-        + (track_rel_std * tr[:, None]) ** 2
-        + track_abs_std**2
-        + (stale_speed_mps * age[None]) ** 2
+        + (cfg.track_rel_std * tr[:, None]) ** 2
+        + cfg.track_abs_std**2
+        + (cfg.stale_speed_mps * age[None]) ** 2
     )  # (N, P, T)
     return tr, fr, ok_t, ok_f, var
 
@@ -135,25 +171,19 @@ def range_cost(
     ftm_range: ArrayLike,
     ftm_std: ArrayLike | None = None,
     wifi_age: ArrayLike | None = None,
-    *,
-    track_rel_std: float = 0.05,
-    track_abs_std: float = 0.3,
-    default_ftm_std: float = 1.0,
-    min_ftm_std: float = 0.3,
-    stale_speed_mps: float = 1.4,
-    nlos_excess_m: float = 1.5,
-    loss_scale: float = 2.0,
+    config: RangeCostConfig | None = None,
 ) -> TermCost:
     """Camera range against FTM range, scaled by the combined uncertainty.
 
     z = (r_track - r_ftm) / sigma with sigma^2 = std_ftm^2 + (track_rel_std r_track)^2
-    + track_abs_std^2 + (stale_speed_mps * wifi_age)^2: the FTM std as reported (raised to
-    `min_ftm_std`, since phones under-report it; `default_ftm_std` where it is missing), the
-    depth error of the camera (relative plus absolute), and how far a walker moves while the
-    Wi-Fi reading ages. Larger stds make the term more tolerant and less discriminative.
-    The error is one-sided in reality: a blocked line of sight lengthens the FTM path and
-    never shortens it, so an FTM range longer than the track's gets `nlos_excess_m` more
-    std in quadrature (raising it tolerates more blocking and tells near from far less well).
+    + track_abs_std^2 + (stale_speed_mps * wifi_age)^2 (the constants of `config`,
+    `RangeCostConfig`): the FTM std as reported (raised to `min_ftm_std`, since phones
+    under-report it; `default_ftm_std` where it is missing), the depth error of the camera
+    (relative plus absolute), and how far a walker moves while the Wi-Fi reading ages. Larger
+    stds make the term more tolerant and less discriminative. The error is one-sided in
+    reality: a blocked line of sight lengthens the FTM path and never shortens it, so an FTM
+    range longer than the track's gets `nlos_excess_m` more std in quadrature (raising it
+    tolerates more blocking and tells near from far less well).
 
     FTM ranges that are NaN or negative (a failed or miscalibrated measurement) give no
     evidence for that frame.
@@ -163,19 +193,17 @@ def range_cost(
         ftm_range: (P, T) metres.
         ftm_std: (P, T) metres, or None (all `default_ftm_std`).
         wifi_age: (P, T) seconds since the Wi-Fi reading, or None (0).
+        config: the constants (default `RangeCostConfig()`).
     Returns:
         TermCost (N, P).
     """
-    tr, fr, ok_t, ok_f, var = _range_inputs(
-        track_range, ftm_range, ftm_std, wifi_age, track_rel_std=track_rel_std,
-        track_abs_std=track_abs_std, default_ftm_std=default_ftm_std, min_ftm_std=min_ftm_std,
-        stale_speed_mps=stale_speed_mps,
-    )  # fmt: skip
+    cfg = _DEFAULT_RANGE if config is None else config
+    tr, fr, ok_t, ok_f, var = _range_inputs(track_range, ftm_range, ftm_std, wifi_age, cfg)
     with np.errstate(invalid="ignore"):
         d = fr[None] - tr[:, None]  # FTM minus camera, metres
-        z = d / np.sqrt(np.where(d > 0, var + nlos_excess_m**2, var))
+        z = d / np.sqrt(np.where(d > 0, var + cfg.nlos_excess_m**2, var))
     valid = ok_t[:, None] & ok_f[None]
-    return _mean_over_frames(robust_loss(np.where(valid, z, 0.0), loss_scale), valid)
+    return _mean_over_frames(robust_loss(np.where(valid, z, 0.0), cfg.loss_scale), valid)
 
 
 def range_bias_cost(
@@ -183,16 +211,7 @@ def range_bias_cost(
     ftm_range: ArrayLike,
     ftm_std: ArrayLike | None = None,
     wifi_age: ArrayLike | None = None,
-    *,
-    bias_floor_m: float = 0.3,
-    nlos_bias_m: float = 2.0,
-    clip_sigmas: float = 3.0,
-    track_rel_std: float = 0.05,
-    track_abs_std: float = 0.3,
-    default_ftm_std: float = 1.0,
-    min_ftm_std: float = 0.3,
-    stale_speed_mps: float = 1.4,
-    loss_scale: float = 2.0,
+    config: RangeCostConfig | None = None,
 ) -> TermCost:
     """Is the FTM range systematically longer or shorter than the track's range?
 
@@ -210,14 +229,14 @@ def range_bias_cost(
 
     Args:
         track_range: (N, T) metres. ftm_range, ftm_std, wifi_age: (P, T) metres, metres, s.
+        config: the constants (default `RangeCostConfig()`: bias_floor_m, nlos_bias_m,
+            clip_sigmas, loss_scale and the uncertainties).
     Returns:
         TermCost (N, P); count = frames with both readings.
     """
-    tr, fr, ok_t, ok_f, var = _range_inputs(
-        track_range, ftm_range, ftm_std, wifi_age, track_rel_std=track_rel_std,
-        track_abs_std=track_abs_std, default_ftm_std=default_ftm_std, min_ftm_std=min_ftm_std,
-        stale_speed_mps=stale_speed_mps,
-    )  # fmt: skip
+    cfg = _DEFAULT_RANGE if config is None else config
+    bias_floor_m, nlos_bias_m, clip_sigmas = cfg.bias_floor_m, cfg.nlos_bias_m, cfg.clip_sigmas
+    tr, fr, ok_t, ok_f, var = _range_inputs(track_range, ftm_range, ftm_std, wifi_age, cfg)
     prev = np.concatenate([np.full((fr.shape[0], 1), np.nan), fr[:, :-1]], axis=1)
     fresh = ok_f & ~(np.isfinite(prev) & (fr == prev))  # (P, T) a new reading this frame
     valid = ok_t[:, None] & ok_f[None]  # (N, P, T)
@@ -232,7 +251,7 @@ def range_bias_cost(
         excess = np.maximum(np.maximum(-mean - bias_floor_m, mean - bias_floor_m - nlos_bias_m), 0)
         z = excess / np.sqrt(mvar / n_read)
     has = n_read >= 2
-    cost = np.where(has, robust_loss(np.where(has, z, 0.0), loss_scale), np.nan)
+    cost = np.where(has, robust_loss(np.where(has, z, 0.0), cfg.loss_scale), np.nan)
     return TermCost(cost, np.where(has, count, 0.0))
 
 

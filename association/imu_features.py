@@ -14,7 +14,7 @@ Conventions
 - The orientation quaternion (w, x, y, z) rotates phone-frame vectors into a world frame
   whose z axis points up (Android's rotation vector: east, north, up).
 - Yaw is positive counter-clockwise seen from above (right-hand rule about up), matching
-  `association.geometry.ground_motion`'s heading.
+  `trackfuse.geometry.ground_motion`'s heading.
 
 Sampling: the step frequency is only observable below the Nyquist rate of the frame rate
 (5 Hz at 10 fps); at lower frame rates `step_frequency` aliases and should be weighted low.

@@ -2,7 +2,7 @@
 
 Every frame, `PhoneMatcher.update`:
 1. turns the tracks' layouts into ranges from the FTM receiver and ground-plane positions
-   (association.geometry; only frames the camera saw count as evidence),
+   (trackfuse.geometry; only frames the camera saw count as evidence),
 2. computes the cost terms of association.costs for all track x phone pairs at once over the
    last `window_frames` frames (range vs FTM, starts/stops vs gait energy, turns vs the
    phone's heading change, RSSI vs range) and over `bias_window_s` (systematic range
@@ -33,11 +33,12 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from trackfuse import geometry as geo
 from trackfuse.association import costs as C
-from trackfuse.association import geometry as geo
 from trackfuse.association import imu_features as imf
 from trackfuse.association.assignment import linear_assignment
 from trackfuse.channels import N_FTM, N_IMU
+from trackfuse.config import Config, bounded
 from trackfuse.types import PhoneFrame, State
 
 if TYPE_CHECKING:  # the tracker imports this package: no runtime import back
@@ -61,8 +62,12 @@ class LearnedCost(Protocol):
     def window_cost(self, window: Mapping[str, F64]) -> C.TermCost: ...
 
 
+#: the least value of a field that must be > 0
+_POS = 1e-9
+
+
 @dataclass(frozen=True, kw_only=True)
-class MatcherConfig:
+class MatcherConfig(Config):
     """Phone matcher settings.
 
     Attributes:
@@ -121,101 +126,49 @@ class MatcherConfig:
             to 0.845 on crowd; 0 / 0.5 was slightly better still, but assumes no blocking).
         nlos_bias_m: systematic FTM lengthening (m) the range-bias term tolerates
             (`costs.range_bias_cost`); the same trade-off over the bias window.
-        detection_range_sigmas: for `detection_cost`, the range disagreement (in combined
-            standard deviations) that costs 1, "strongly inconsistent". Raising it lets the
-            phone veto fewer detections (fewer false vetoes from FTM outliers, fewer
-            identity switches prevented).
-        detection_min_hold_s: `detection_cost` speaks only for a track that has held its
-            phone (in this matcher's assignment, without a change) for at least this many
-            seconds, so that a fresh (often wrong) match cannot pull a track onto another
-            person's detection. 0 trusts every phone the snapshot names at once.
         birth_range_sigmas: for `birth_support`, how close (in combined standard deviations)
             a free phone's FTM range must be to a low-scored detection's range to vouch for a
             new track there. Raising it vouches for more detections (more partly visible
             people tracked again sooner, more clutter tracked at a phone's range).
     """
 
-    window_frames: int = 10
-    evidence_half_life_s: float = 10.0
-    accept_score: float = 3.0
-    hysteresis: float = 1.0
-    gate_cost: float = 3.0
-    gate_min_frames: int = 3
-    reid_score: float = 3.0
-    distinct_margin: float = 0.0
-    competition: float = 0.85
-    motion_window_s: float = 1.0
-    weight_range: float = C.DEFAULT_WEIGHTS["range"]
-    weight_bias: float = C.DEFAULT_WEIGHTS["bias"]
-    bias_window_s: float = 5.0
-    weight_motion: float = C.DEFAULT_WEIGHTS["motion"]
-    weight_turn: float = C.DEFAULT_WEIGHTS["turn"]
-    weight_rssi: float = C.DEFAULT_WEIGHTS["rssi"]
+    window_frames: int = bounded(10, 1, 1000, "frames per cost window", integer=True)
+    evidence_half_life_s: float = bounded(10.0, 0.0, 1e9, "evidence half-life, s")
+    accept_score: float = bounded(3.0, 0.0, 1e9, "evidence a new pair needs")
+    hysteresis: float = bounded(1.0, 0.0, 1e9, "evidence bonus of the current pair")
+    gate_cost: float = bounded(3.0, _POS, 1e9, "window range loss that gates a pair out")
+    gate_min_frames: int = bounded(3, 1, 10**9, "range frames the gate needs", integer=True)
+    reid_score: float = bounded(3.0, 0.0, 1e9, "evidence a re-identification needs")
+    distinct_margin: float = bounded(0.0, 0.0, 1e9, "lead over the runner-up")
+    competition: float = bounded(0.85, 0.0, 1.0, "fraction of the best rival's score removed")
+    motion_window_s: float = bounded(1.0, _POS, 1e9, "gait / turn window, s")
+    weight_range: float = bounded(C.DEFAULT_WEIGHTS["range"], 0.0, 1e6, "term weight")
+    weight_bias: float = bounded(C.DEFAULT_WEIGHTS["bias"], 0.0, 1e6, "term weight")
+    bias_window_s: float = bounded(5.0, _POS, 1e9, "range-bias window, s")
+    weight_motion: float = bounded(C.DEFAULT_WEIGHTS["motion"], 0.0, 1e6, "term weight")
+    weight_turn: float = bounded(C.DEFAULT_WEIGHTS["turn"], 0.0, 1e6, "term weight")
+    weight_rssi: float = bounded(C.DEFAULT_WEIGHTS["rssi"], 0.0, 1e6, "term weight")
     receiver_height_m: float | None = None
-    range_loss_scale: float = 1.0
-    null_range: float = C.NULL_COSTS["range"]
-    forget_after_s: float = 600.0
-    weight_learned: float = 0.0
-    nlos_excess_m: float = 0.75
-    nlos_bias_m: float = 0.25
-    null_learned: float = C.NULL_COSTS["learned"]
-    detection_range_sigmas: float = 3.0
-    detection_min_hold_s: float = 2.0
-    birth_range_sigmas: float = 1.5
+    range_loss_scale: float = bounded(1.0, _POS, 1e9, "Cauchy scale of the range term")
+    null_range: float = bounded(C.NULL_COSTS["range"], _POS, 1e9, "range loss of no evidence")
+    forget_after_s: float = bounded(600.0, _POS, 1e9, "memory of unseen tracks and phones, s")
+    weight_learned: float = bounded(0.0, 0.0, 1e6, "term weight")
+    nlos_excess_m: float = bounded(0.75, 0.0, 1e6, "extra std of a longer FTM range, m")
+    nlos_bias_m: float = bounded(0.25, 0.0, 1e6, "tolerated mean FTM lengthening, m")
+    null_learned: float = bounded(
+        C.NULL_COSTS["learned"], _POS, 1e9, "learned distance of no evidence"
+    )
+    birth_range_sigmas: float = bounded(1.5, _POS, 1e9, "range agreement that vouches, sigma")
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.window_frames, int) and 1 <= self.window_frames <= 1000):
-            raise ValueError(f"window_frames must be an int in [1, 1000], got {self.window_frames}")
-        if not (isinstance(self.gate_min_frames, int) and self.gate_min_frames >= 1):
-            raise ValueError(f"gate_min_frames must be an int >= 1, got {self.gate_min_frames}")
-        if not 0.0 <= self.competition <= 1.0:
-            raise ValueError(f"competition must be in [0, 1], got {self.competition}")
-        for name in (
-            "evidence_half_life_s",
-            "accept_score",
-            "hysteresis",
-            "reid_score",
-            "distinct_margin",
-            "detection_min_hold_s",
-        ):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {v}")
-        for name in (
-            "gate_cost",
-            "motion_window_s",
-            "forget_after_s",
-            "range_loss_scale",
-            "null_range",
-            "bias_window_s",
-            "null_learned",
-            "detection_range_sigmas",
-            "birth_range_sigmas",
-        ):
-            v = getattr(self, name)
-            if not v > 0:
-                raise ValueError(f"{name} must be > 0, got {v}")
-        for name in ("nlos_excess_m", "nlos_bias_m"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {v}")
+        super().__post_init__()  # the bounded fields
         if self.receiver_height_m is not None and not (
             math.isfinite(self.receiver_height_m) and self.receiver_height_m >= 0
         ):
             raise ValueError(
-                f"receiver_height_m must be >= 0 or None, got {self.receiver_height_m}"
+                f"MatcherConfig.receiver_height_m must be >= 0 or None, "
+                f"got {self.receiver_height_m}"
             )
-        for name in (
-            "weight_range",
-            "weight_bias",
-            "weight_motion",
-            "weight_turn",
-            "weight_rssi",
-            "weight_learned",
-        ):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {v}")
 
     @property
     def weights(self) -> dict[str, float]:
@@ -227,6 +180,16 @@ class MatcherConfig:
             "rssi": self.weight_rssi,
             "learned": self.weight_learned,
         }
+
+
+def range_cost_configs(cfg: MatcherConfig) -> tuple[C.RangeCostConfig, C.RangeCostConfig]:
+    """The `costs.RangeCostConfig` of the range term and of the range-bias term for matcher
+    settings `cfg`: the range term with `range_loss_scale` and `nlos_excess_m`, the bias term
+    with `nlos_bias_m` (and the default loss scale)."""
+    return (
+        C.RangeCostConfig(loss_scale=cfg.range_loss_scale, nlos_excess_m=cfg.nlos_excess_m),
+        C.RangeCostConfig(nlos_bias_m=cfg.nlos_bias_m),
+    )
 
 
 def phone_frame_from_arrays(
@@ -342,6 +305,7 @@ class PhoneMatcher:
         hl = cfg.evidence_half_life_s * frame_rate
         self._decay = 0.0 if hl == 0 else 0.5 ** (1.0 / hl)
         self._forget_frames = max(self._history, round(cfg.forget_after_s * frame_rate))
+        self._range_cfg, self._bias_cfg = range_cost_configs(cfg)
         self._counter = -1
         self._times = np.full(self._history, np.nan)
         self._tracks: dict[int, _Ring] = {}
@@ -353,8 +317,6 @@ class PhoneMatcher:
         # Tracks that vanished while holding a phone keep their claim (with decaying evidence)
         # until another track out-evidences them: a hidden person's phone is not up for grabs.
         self._absent_holders: dict[int, str] = {}
-        # track id -> (phone id, time the track was first matched to it without a change)
-        self._held_since: dict[int, tuple[str, float]] = {}
         self._range_term: C.TermCost | None = None  # this frame's range term (for the gate)
         self._last_t: float | None = None
         self._observed: set[int] = set()  # tracks observed in the last update
@@ -591,78 +553,6 @@ class PhoneMatcher:
             self._rename(n, old)
         return out
 
-    def detection_cost(
-        self, snapshot: TrackSnapshot, det_layouts: NDArray[np.float64], phones: PhoneFrame | None
-    ) -> NDArray[np.float64] | None:
-        """Penalties for pairing each snapshot track with each detection, from the range of
-        the track's phone: the tracker adds them (weighted) to its IoU cost, so that a track
-        holding a phone does not jump onto a detection at a range its phone contradicts (the
-        identity switch between two people walking past each other).
-
-        For track i holding phone p (the snapshot's phone id, else this matcher's current
-        assignment) and detection j: d = r_ftm(p) - r_cam(j), with r_cam the detection's
-        range (`geometry.track_range` on its layout) and r_ftm this frame's FTM reading of p
-        (else p's latest reading within 2 s, aged by the time since). z = |d| / sigma with
-        sigma^2 = max(ftm_std, 0.3)^2 + (0.05 r_cam)^2 + 0.3^2 + (1.4 m/s * wifi_age)^2,
-        plus nlos_excess_m^2 when d > 0 (blocked line of sight only lengthens FTM). The penalty is
-        the Cauchy loss of the excess over one sigma, normalised so that
-        `config.detection_range_sigmas` sigma costs 1:
-            penalty = log(1 + max(z - 1, 0)^2) / log(1 + (detection_range_sigmas - 1)^2).
-        Within a sigma it is 0; it grows only logarithmically beyond (a non-line-of-sight
-        reading 20 sigma off costs about 2.4, not 100), so one bad reading cannot force a
-        switch on its own against a clear IoU.
-
-        Args:
-            snapshot: the tracks before association, K of them, in the tracker's order
-                (layouts are their Kalman predictions; only `ids`, `phone_ids` and `t` are
-                used).
-            det_layouts: (N, 5) the detections' [cx, cy, w, h, depth] px / m (depth NaN
-                where unknown: the ground plane stands in when the camera height is known).
-            phones: this frame's phone readings, or None.
-        Returns:
-            (K, N) non-negative penalties, NaN (no opinion) for tracks without a phone or
-            without a recent reading of it, and for detections without a range; None when
-            no track holds a phone.
-        """
-        k = len(snapshot.ids)
-        det = np.asarray(det_layouts, dtype=np.float64)
-        if det.size == 0:
-            det = det.reshape(0, 5)
-        if det.ndim != 2 or det.shape[1] != 5:
-            raise ValueError(f"det_layouts must have shape (N, 5), got {det.shape}")
-        if phones is not None and not isinstance(phones, PhoneFrame):
-            raise TypeError("phones must be a PhoneFrame or None")
-        pids: list[str | None] = []
-        hold, t_now = self.config.detection_min_hold_s, float(snapshot.t)
-        for i in range(k):
-            pid = snapshot.phone_ids[i] if len(snapshot.phone_ids) > i else ""
-            pid = str(pid) if pid else self._assignment.get(int(snapshot.ids[i]))
-            if pid and hold > 0:  # only an established match speaks
-                since = self._held_since.get(int(snapshot.ids[i]))
-                if since is None or since[0] != pid or t_now - since[1] < hold:
-                    pid = None
-            pids.append(pid)
-        if not any(pids):
-            return None
-        out = np.full((k, len(det)), np.nan)
-        if len(det) == 0:
-            return out
-        r_cam = geo.track_range(det, self.camera, self.config.receiver_height_m)  # (N,)
-        r_cam = np.where(np.isfinite(r_cam) & (r_cam > 0), r_cam, np.nan)
-        col = {} if phones is None else {p: j for j, p in enumerate(phones.ids.tolist())}
-        z1 = self.config.detection_range_sigmas
-        norm = math.log1p(max(z1 - 1.0, 1e-3) ** 2)
-        for i, pid in enumerate(pids):
-            if not pid:
-                continue
-            reading = self._ftm_reading(pid, phones, col, float(snapshot.t))
-            if reading is None:
-                continue
-            z = self._range_z(reading, r_cam)
-            with np.errstate(invalid="ignore"):
-                out[i] = np.log1p(np.maximum(z - 1.0, 0.0) ** 2) / norm
-        return out
-
     def birth_support(
         self, det_layouts: NDArray[np.float64], phones: PhoneFrame | None
     ) -> NDArray[np.bool_] | None:
@@ -673,7 +563,8 @@ class PhoneMatcher:
         on the simulated campus, street and crowd scenes, HOTA 0.585 vs 0.593 on campus.) Detection j is vouched for when some free
         phone's FTM range reading of this frame (or its latest within 2 s, aged) agrees with
         the detection's range within `config.birth_range_sigmas` combined standard
-        deviations (the sigma of `detection_cost`, one-sided NLOS tolerance included).
+        deviations (`_range_z`: the FTM and camera range uncertainties, one-sided NLOS tolerance
+        included).
 
         Args:
             det_layouts: (N, 5) [cx, cy, w, h, depth] px / m of the candidate detections.
@@ -755,7 +646,6 @@ class PhoneMatcher:
         ]:
             del self._tracks[tid]
             self._evidence.pop(tid, None)
-            self._held_since.pop(tid, None)
         for pid in [
             p for p, r in self._phones.items() if n_frame - r.last_seen > self._forget_frames
         ]:
@@ -781,7 +671,6 @@ class PhoneMatcher:
             self._tracks[old] = ring_new
         if new in self._evidence:
             self._evidence[old] = self._evidence.pop(new)
-        held_new = self._held_since.pop(new, None)
         self._absent_holders.pop(old, None)
         pid = self._assignment.pop(new, None)
         if pid is None:
@@ -794,10 +683,6 @@ class PhoneMatcher:
                 del self._absent_holders[tid]
             self._assignment[old] = pid
             self._owner_of_phone[pid] = old
-            if held_new is not None and held_new[0] == pid:
-                self._held_since[old] = held_new
-            elif self._held_since.get(old, ("",))[0] != pid:
-                self._held_since[old] = (pid, float(self._last_t or 0.0))
             if self._released_by.get(pid) == old:
                 del self._released_by[pid]
 
@@ -830,21 +715,12 @@ class PhoneMatcher:
         terms: dict[str, C.TermCost] = {}
         if cfg.weight_range > 0:
             terms["range"] = C.range_cost(
-                tr_range[:, win],
-                ftm[:, win, 0],
-                ftm[:, win, 1],
-                age[:, win],
-                loss_scale=cfg.range_loss_scale,
-                nlos_excess_m=cfg.nlos_excess_m,
+                tr_range[:, win], ftm[:, win, 0], ftm[:, win, 1], age[:, win], self._range_cfg
             )
         if cfg.weight_bias > 0:
             bw = slice(h - self._bias_frames, h)
             bias = C.range_bias_cost(
-                tr_range[:, bw],
-                ftm[:, bw, 0],
-                ftm[:, bw, 1],
-                age[:, bw],
-                nlos_bias_m=cfg.nlos_bias_m,
+                tr_range[:, bw], ftm[:, bw, 0], ftm[:, bw, 1], age[:, bw], self._bias_cfg
             )
             # as much evidence as one W-frame window, however long the bias window is
             terms["bias"] = C.TermCost(bias.cost, bias.count * (w / self._bias_frames))
@@ -937,12 +813,6 @@ class PhoneMatcher:
         for tid in absent:
             if tid not in kept_absent:  # out-evidenced: the hidden track loses its claim
                 self._released_by[self._absent_holders.pop(tid)] = tid
-        t_now = float(self._last_t) if self._last_t is not None else 0.0
-        for tid, pid in new_assignment.items():
-            if self._held_since.get(tid, ("",))[0] != pid:
-                self._held_since[tid] = (pid, t_now)
-        for tid in [t for t in live if t in self._held_since and t not in new_assignment]:
-            del self._held_since[tid]  # seen and unmatched: the hold ends
         self._assignment = new_assignment
 
 

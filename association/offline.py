@@ -29,20 +29,27 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from trackfuse import geometry as geo
 from trackfuse.association import costs as C
-from trackfuse.association import geometry as geo
 from trackfuse.association import imu_features as imf
-from trackfuse.association.matcher import MatcherConfig
+from trackfuse.association.matcher import MatcherConfig, range_cost_configs
 from trackfuse.channels import N_FTM, N_IMU
+from trackfuse.config import Config, bounded
 from trackfuse.types import PhoneFrame, State, Track
 
 F64 = NDArray[np.float64]
 
-__all__ = ["OfflineConfig", "PhoneTables", "assign_phones", "phone_tables", "track_phone_scores"]
+__all__ = [
+    "OfflineConfig",
+    "PhoneTables",
+    "assign_phones",
+    "phone_frame_tables",
+    "track_phone_scores",
+]
 
 
 @dataclass(frozen=True, kw_only=True)
-class OfflineConfig:
+class OfflineConfig(Config):
     """Settings of the offline assignment.
 
     Attributes:
@@ -60,23 +67,11 @@ class OfflineConfig:
             matcher.
     """
 
-    accept_score: float = 4.0
-    margin: float = 2.0
-    overlap_frames: int = 5
-    chunk_frames: int = 300
+    accept_score: float = bounded(4.0, 0.0, 1e9, "evidence a track needs for a phone")
+    margin: float = bounded(2.0, 0.0, 1e9, "lead over the runner-up phone")
+    overlap_frames: int = bounded(5, 0, 10**9, "common frames of different people", integer=True)
+    chunk_frames: int = bounded(300, 10, 10**9, "frames scored at once", integer=True)
     matcher: MatcherConfig = MatcherConfig()
-
-    def __post_init__(self) -> None:
-        for name in ("accept_score", "margin"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"OfflineConfig.{name} must be finite and >= 0, got {v}")
-        if self.overlap_frames < 0:
-            raise ValueError(
-                f"OfflineConfig.overlap_frames must be >= 0, got {self.overlap_frames}"
-            )
-        if self.chunk_frames < 10:
-            raise ValueError(f"OfflineConfig.chunk_frames must be >= 10, got {self.chunk_frames}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,8 +93,10 @@ class PhoneTables:
     age: F64
 
 
-def phone_tables(frames: Sequence[PhoneFrame | None], times: Sequence[float]) -> PhoneTables:
-    """Stack per-frame PhoneFrames (None: no phone reported) into (P, F) tables."""
+def phone_frame_tables(frames: Sequence[PhoneFrame | None], times: Sequence[float]) -> PhoneTables:
+    """Stack per-frame PhoneFrames (None: no phone reported) into (P, F) tables on the frame
+    grid (not to be confused with `trackfuse.sim.scene.phone_tables`, which turns simulated
+    phone signals into the sequence-format IMU / Wi-Fi tables)."""
     tt = np.asarray(times, dtype=np.float64)
     if len(frames) != len(tt):
         raise ValueError(f"{len(frames)} phone frames for {len(tt)} frame times")
@@ -124,21 +121,24 @@ def phone_tables(frames: Sequence[PhoneFrame | None], times: Sequence[float]) ->
     return PhoneTables(list(ids), tt, imu, ftm, rssi, age)
 
 
+#: the old name, kept only until trackfuse/pipeline.py calls `phone_frame_tables`
+phone_tables = phone_frame_tables
+
+
 def _chunk_score(
-    rng: F64, pos: F64, times: F64, ph: PhoneTables, sl: slice, cfg: MatcherConfig, fps: float
-) -> F64:
+    rng: F64, pos: F64, times: F64, ph: PhoneTables, sl: slice, cfg: MatcherConfig, fps: float,
+    range_cfgs: tuple[C.RangeCostConfig, C.RangeCostConfig],
+) -> F64:  # fmt: skip
     """(P,) summed log-likelihood-ratio score of one track chunk against every phone.
 
     rng (T,) metres (NaN unseen), pos (T, 2) ground metres, times (T,), `sl` the chunk's
-    frames in the phone tables."""
+    frames in the phone tables; `range_cfgs` the range and range-bias terms' constants
+    (`matcher.range_cost_configs(cfg)`)."""
     terms: dict[str, C.TermCost] = {}
     ftm, age = ph.ftm[:, sl], ph.age[:, sl]
     tr = rng[None]
     if cfg.weight_range > 0:
-        terms["range"] = C.range_cost(
-            tr, ftm[..., 0], ftm[..., 1], age,
-            loss_scale=cfg.range_loss_scale, nlos_excess_m=cfg.nlos_excess_m,
-        )  # fmt: skip
+        terms["range"] = C.range_cost(tr, ftm[..., 0], ftm[..., 1], age, range_cfgs[0])
     if cfg.weight_bias > 0:
         # the bias term in windows of bias_window_s, its evidence scaled as online (one
         # W-frame window's worth per bias window)
@@ -148,7 +148,7 @@ def _chunk_score(
         for a in range(0, tr.shape[1], bw):
             b = min(a + bw, tr.shape[1])
             term = C.range_bias_cost(
-                tr[:, a:b], ftm[:, a:b, 0], ftm[:, a:b, 1], age[:, a:b], nlos_bias_m=cfg.nlos_bias_m
+                tr[:, a:b], ftm[:, a:b, 0], ftm[:, a:b, 1], age[:, a:b], range_cfgs[1]
             )
             has = term.count > 0
             n = np.where(has, cfg.window_frames * term.count / bw, 0.0)
@@ -194,6 +194,7 @@ def track_phone_scores(
     out = np.zeros((len(tracks), len(phones.ids)))
     if not len(phones.ids):
         return out
+    range_cfgs = range_cost_configs(cfg.matcher)
     for i, tr in enumerate(tracks):
         obs = (tr.states == State.OBSERVED) & (tr.frames >= 1) & (tr.frames <= n_frames)
         if not obs.any():
@@ -210,7 +211,7 @@ def track_phone_scores(
                 continue
             sl = slice(f0 - 1 + a, f0 - 1 + b)
             out[i] += _chunk_score(rng[a:b], pos[a:b], phones.times[sl], phones, sl,
-                                   cfg.matcher, frame_rate)  # fmt: skip
+                                   cfg.matcher, frame_rate, range_cfgs)  # fmt: skip
     return out
 
 

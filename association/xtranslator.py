@@ -5,7 +5,7 @@ into the IMU/FTM sequence its phone would record, and matches by the distance be
 translation and each phone's real signal. Here, with the same idea on trackfuse's inputs:
 
 - the camera side of a window is per-frame features of the track computed by
-  `association.geometry` (range from the camera, range rate, ground speed, heading change
+  `trackfuse.geometry` (range from the camera, range rate, ground speed, heading change
   over about one second, and whether the camera saw it that frame), `track_features`;
 - the phone side is what the phone reports about the same quantities: the FTM range, the
   gait energy of the linear acceleration, and the heading change from the orientation
@@ -22,7 +22,7 @@ lengthens, how gait energy rises with speed, how a phone's heading change follow
 
 Training: `train_xtranslator(folders, out)` (sequence folders with gt, gt/depth.txt, phones
 and owners: `trackfuse simulate-corpus`), or `train_xtranslator_streams` on in-memory
-`association.experiments.SceneStream`s. Checkpoints are plain `torch.save` dicts
+`association.streams.SceneStream`s. Checkpoints are plain `torch.save` dicts
 (`save` / `XTranslatorCost.load`).
 """
 
@@ -39,7 +39,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from trackfuse.association import geometry as geo
+from trackfuse import geometry as geo
 from trackfuse.association import imu_features as imf
 from trackfuse.association.costs import TermCost, robust_loss
 
@@ -450,7 +450,7 @@ def train_xtranslator_streams(
 def streams_from_folders(folders: Sequence[str | Path], seed: int = 0) -> list:
     """SceneStreams (ground-truth tracks with the detector's depth noise, resampled phones,
     owners) of sequence folders that have gt, gt/depth.txt, phones and owners."""
-    from trackfuse.experiments.association import stream_from_sequence
+    from trackfuse.association.streams import stream_from_sequence
     from trackfuse.io.datasets import Sequence as Seq
 
     out = []

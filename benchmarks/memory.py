@@ -32,7 +32,7 @@ def rss_mib() -> float:
 def main(argv: list[str] | None = None) -> int:
     from trackfuse.io.atomic import atomic_write_text
     from trackfuse.io.datasets import Sequence
-    from trackfuse.pipeline import build_pipeline
+    from trackfuse.run import build_pipeline
     from trackfuse.sim import simulate_scene, write_scene
 
     ap = argparse.ArgumentParser(prog="python -m benchmarks.memory", description=__doc__)

@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from trackfuse import boxes as bx
 from trackfuse.io.datasets import Sequence
-from trackfuse.pipeline import build_pipeline
+from trackfuse.run import build_pipeline, run_sequence
 from trackfuse.types import Source
 
 
@@ -40,7 +40,7 @@ def ratios(seq_dir: str | Path, infill: str, near: int) -> dict[str, list[float]
     """|cx error| / cx spread of the matched predicted boxes of one sequence, by group."""
     seq = Sequence.open(seq_dir)
     pipe = build_pipeline(seq, infill=infill)
-    pipe.run(seq)
+    run_sequence(pipe, seq)
     gt = np.loadtxt(Path(seq_dir) / "gt" / "gt.txt", delimiter=",", ndmin=2)
     by_frame: dict[int, list[np.ndarray]] = {}
     for row in gt:

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from trackfuse.detectors.base import Detector
-from trackfuse.io.datasets import CameraModel
+from trackfuse.geometry import CameraModel
 from trackfuse.types import Detections
 
 __all__ = [

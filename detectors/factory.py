@@ -34,7 +34,8 @@ from trackfuse.detectors.files import FileDetector
 from trackfuse.detectors.hog import HOGDetector
 from trackfuse.detectors.mog2 import MOG2Detector
 from trackfuse.detectors.onnx import ONNXDetector
-from trackfuse.io.datasets import CameraModel, Sequence
+from trackfuse.geometry import CameraModel
+from trackfuse.io.datasets import Sequence
 
 __all__ = ["DETECTOR_SPECS", "DEPTH_SPECS", "make_depth_estimator", "make_detector"]
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from trackfuse.config import Config, bounded
 from trackfuse.detectors.base import PERSON_CLASS, as_bgr_uint8, nms
 from trackfuse.types import Detections
 
@@ -35,7 +36,7 @@ TIGHTEN_MARGINS = (0.2, 0.1, 0.2, 0.08)
 
 
 @dataclass(frozen=True, kw_only=True)
-class HOGConfig:
+class HOGConfig(Config):
     """Settings of `HOGDetector`.
 
     Attributes:
@@ -55,30 +56,29 @@ class HOGConfig:
     """
 
     process_scale: float | None = None
-    max_width: int = 960
+    max_width: int = bounded(
+        960, 64, 1_000_000, "width process_scale=None scales down to, pixels", integer=True
+    )
     win_stride: tuple[int, int] = (8, 8)
     padding: tuple[int, int] = (8, 8)
-    scale: float = 1.05
-    hit_threshold: float = 0.0
-    min_margin: float = 0.3
-    nms_iou: float = 0.4
+    scale: float = bounded(1.05, 1.0, 1e6, "pyramid step, > 1")
+    hit_threshold: float = bounded(0.0, -1e6, 1e6, "SVM margin OpenCV reports windows above")
+    min_margin: float = bounded(0.3, -1e6, 1e6, "smallest SVM margin returned")
+    nms_iou: float = bounded(0.4, 0.0, 1.0, "NMS overlap threshold")
     tighten: bool = True
 
     def __post_init__(self) -> None:
+        super().__post_init__()  # the bounded fields
+        if not self.scale > 1.0:
+            raise ValueError(f"HOGConfig.scale={self.scale} must be > 1 (pyramid step)")
         if self.process_scale is not None and not 0.0 < self.process_scale <= 4.0:
             raise ValueError(
                 f"HOGConfig: process_scale must be in (0, 4], got {self.process_scale}"
             )
-        if self.max_width < 64:
-            raise ValueError(f"HOGConfig: max_width must be >= 64, got {self.max_width}")
         if any(s <= 0 or s % 8 for s in self.win_stride):
             raise ValueError(f"HOGConfig: win_stride must be multiples of 8, got {self.win_stride}")
         if any(p < 0 for p in self.padding):
             raise ValueError(f"HOGConfig: padding must be >= 0, got {self.padding}")
-        if not self.scale > 1.0:
-            raise ValueError(f"HOGConfig: scale must be > 1, got {self.scale}")
-        if not 0.0 <= self.nms_iou <= 1.0:
-            raise ValueError(f"HOGConfig: nms_iou must be in [0, 1], got {self.nms_iou}")
 
 
 class HOGDetector:

@@ -49,14 +49,29 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from trackfuse.config import Config, bounded
 from trackfuse.detectors.base import PERSON_CLASS, as_bgr_uint8
 from trackfuse.types import Detections
 
 __all__ = ["MOG2Config", "MOG2Detector"]
 
 
+# MOG2Config fields whose lower bound is open (value > lo): checked after the
+# `bounded` check, which is closed.
+_OPEN_BELOW = (
+    "var_threshold",
+    "process_scale",
+    "max_area_fraction",
+    "min_aspect",
+    "person_aspect",
+    "split_width_factor",
+    "split_max_aspect",
+    "full_fill",
+)
+
+
 @dataclass(frozen=True, kw_only=True)
-class MOG2Config:
+class MOG2Config(Config):
     """Settings of `MOG2Detector` (see the module docstring for the pipeline).
 
     Attributes:
@@ -103,55 +118,65 @@ class MOG2Config:
         full_fill: the foreground fill at which the score reaches 1.
     """
 
-    history: int = 500
-    var_threshold: float = 16.0
+    history: int = bounded(
+        500, 1, 1_000_000, "frames the background model remembers", integer=True
+    )
+    var_threshold: float = bounded(
+        16.0, 0.0, 1e6, "squared Mahalanobis distance for foreground, > 0"
+    )
     detect_shadows: bool = True
     learning_rate: float | None = None
-    warmup_frames: int = 25
-    process_scale: float = 1.0
-    open_kernel_px: int = 3
-    close_kernel_px: int = 9
-    min_area_px: float = 150.0
-    max_area_fraction: float = 0.5
-    min_aspect: float = 0.8
-    max_aspect: float = 12.0
+    warmup_frames: int = bounded(
+        25, 1, 1_000_000, "frames that only train the model", integer=True
+    )
+    process_scale: float = bounded(1.0, 0.0, 1.0, "resize factor before subtraction, > 0")
+    open_kernel_px: int = bounded(
+        3, 0, 1_000_000, "opening kernel, pixels at process scale", integer=True
+    )
+    close_kernel_px: int = bounded(
+        9, 0, 1_000_000, "closing kernel, pixels at process scale", integer=True
+    )
+    min_area_px: float = bounded(150.0, 0.0, 1e9, "smallest kept box area, input px^2")
+    max_area_fraction: float = bounded(
+        0.5, 0.0, 1.0, "largest kept box area, fraction of the image, > 0"
+    )
+    min_aspect: float = bounded(0.8, 0.0, 1e6, "smallest kept blob height / width, > 0")
+    max_aspect: float = bounded(12.0, 0.0, 1e6, "largest kept blob height / width")
     box_aspect: float | None = 3.0
-    head_gap_fraction: float = 0.25
+    head_gap_fraction: float = bounded(
+        0.25, 0.0, 1.0, "head-merge gap, fraction of the lower blob's height"
+    )
     suppress_ghosts: bool = True
     split_merged: bool = True
-    person_aspect: float = 2.6
-    split_width_factor: float = 1.6
-    split_max_aspect: float = 3.0
-    valley_ratio: float = 0.5
-    full_fill: float = 0.5
+    person_aspect: float = bounded(2.6, 0.0, 1e6, "one person's box height / width, > 0")
+    split_width_factor: float = bounded(
+        1.6, 1.0, 1e6, "people wide a blob must be to be split, > 1"
+    )
+    split_max_aspect: float = bounded(
+        3.0, 0.0, 1e6, "height / width below which blobs are examined for splitting, > 0"
+    )
+    valley_ratio: float = bounded(
+        0.5, 0.0, 1.0, "cut when a gap's column count is at most this fraction of a head's"
+    )
+    full_fill: float = bounded(0.5, 0.0, 1.0, "foreground fill at which the score is 1, > 0")
 
     def __post_init__(self) -> None:
-        checks = (
-            (self.history >= 1, "history must be >= 1"),
-            (self.var_threshold > 0, "var_threshold must be > 0"),
-            (
-                self.learning_rate is None
-                or self.learning_rate == -1.0
-                or 0.0 <= self.learning_rate <= 1.0,
-                "learning_rate must be None, -1 (auto) or in [0, 1]",
-            ),
-            (self.warmup_frames >= 1, "warmup_frames must be >= 1"),
-            (0.0 < self.process_scale <= 1.0, "process_scale must be in (0, 1]"),
-            (self.open_kernel_px >= 0 and self.close_kernel_px >= 0, "kernels must be >= 0"),
-            (self.min_area_px >= 0, "min_area_px must be >= 0"),
-            (0.0 < self.max_area_fraction <= 1.0, "max_area_fraction must be in (0, 1]"),
-            (0.0 < self.min_aspect <= self.max_aspect, "need 0 < min_aspect <= max_aspect"),
-            (self.box_aspect is None or self.box_aspect > 0, "box_aspect must be > 0 or None"),
-            (self.person_aspect > 0, "person_aspect must be > 0"),
-            (self.split_width_factor > 1.0, "split_width_factor must be > 1"),
-            (0.0 <= self.head_gap_fraction <= 1.0, "head_gap_fraction must be in [0, 1]"),
-            (self.split_max_aspect > 0, "split_max_aspect must be > 0"),
-            (0.0 <= self.valley_ratio <= 1.0, "valley_ratio must be in [0, 1]"),
-            (0.0 < self.full_fill <= 1.0, "full_fill must be in (0, 1]"),
-        )
-        for ok, message in checks:
-            if not ok:
-                raise ValueError(f"MOG2Config: {message}")
+        super().__post_init__()  # the bounded fields
+        for name in _OPEN_BELOW:  # these must exceed their lower bound, not just reach it
+            value, lo = getattr(self, name), self.__dataclass_fields__[name].metadata["min"]
+            if not value > lo:
+                raise ValueError(f"MOG2Config.{name}={value} must be > {lo}")
+        if not self.min_aspect <= self.max_aspect:
+            raise ValueError(
+                f"MOG2Config needs min_aspect <= max_aspect, got {self.min_aspect} > "
+                f"{self.max_aspect}"
+            )
+        lr = self.learning_rate
+        if not (lr is None or lr == -1.0 or 0.0 <= lr <= 1.0):
+            raise ValueError(f"MOG2Config.learning_rate must be None, -1 (auto) or in [0, 1], got {lr}")
+        b = self.box_aspect
+        if not (b is None or b > 0):
+            raise ValueError(f"MOG2Config.box_aspect must be None or > 0, got {b}")
 
 
 class MOG2Detector:

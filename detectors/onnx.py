@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from trackfuse import boxes as bx
+from trackfuse.config import Config, bounded
 from trackfuse.detectors.base import as_bgr_uint8, nms
 from trackfuse.types import Detections
 
@@ -116,7 +117,7 @@ def decode_yolo(
 
 
 @dataclass(frozen=True, kw_only=True)
-class ONNXConfig:
+class ONNXConfig(Config):
     """Settings of `ONNXDetector`.
 
     Attributes:
@@ -132,33 +133,26 @@ class ONNXConfig:
     """
 
     input_size: tuple[int, int] = (640, 640)
-    conf_threshold: float = 0.25
-    nms_iou: float = 0.45
+    conf_threshold: float = bounded(0.25, 0.0, 1.0, "smallest kept score")
+    nms_iou: float = bounded(0.45, 0.0, 1.0, "per-class NMS overlap threshold")
     classes: tuple[int, ...] | None = (0,)
     layout: Layout = "auto"
     swap_rb: bool = True
-    pad_value: int = 114
-    max_detections: int = 300
+    pad_value: int = bounded(114, 0, 255, "letterbox grey level", integer=True)
+    max_detections: int = bounded(
+        300, 1, 1_000_000, "most boxes per frame, best first", integer=True
+    )
 
     def __post_init__(self) -> None:
+        super().__post_init__()  # the bounded fields
         if len(self.input_size) != 2 or min(self.input_size) < 1:
             raise ValueError(
                 f"ONNXConfig: input_size must be (width, height) >= 1, got {self.input_size}"
             )
-        if not 0.0 <= self.conf_threshold <= 1.0:
-            raise ValueError(
-                f"ONNXConfig: conf_threshold must be in [0, 1], got {self.conf_threshold}"
-            )
-        if not 0.0 <= self.nms_iou <= 1.0:
-            raise ValueError(f"ONNXConfig: nms_iou must be in [0, 1], got {self.nms_iou}")
         if self.layout not in ("auto", "yolov5", "yolov8"):
             raise ValueError(
                 f"ONNXConfig: layout must be auto, yolov5 or yolov8, got {self.layout!r}"
             )
-        if not 0 <= self.pad_value <= 255:
-            raise ValueError(f"ONNXConfig: pad_value must be in [0, 255], got {self.pad_value}")
-        if self.max_detections < 1:
-            raise ValueError(f"ONNXConfig: max_detections must be >= 1, got {self.max_detections}")
 
 
 class ONNXDetector:

@@ -9,7 +9,7 @@ Steps, each a public function you can swap:
    ground truth turned into camera-plus-phones sequences (`trackfuse.experiments.recovery.derive_mot17`:
    detections from the gt with misses and long synthetic occlusions, phones synthesised from
    the trajectories by the simulator's sensor models);
-2. configurations: `trackfuse.experiments.recovery.RunConfig(name, phones, infill)`; add your own rows
+2. configurations: `trackfuse.compare.RunConfig(name, phones, infill)`; add your own rows
    (here: phones + Kalman smoothing, and any checkpoint you pass with --checkpoint);
 3. evaluation: `run_group` runs every configuration over every folder and combines the
    counts as TrackEval does; `write_table` / `write_plot` write the Markdown and the PNG.
@@ -22,15 +22,8 @@ import json
 import sys
 from pathlib import Path
 
-from trackfuse.experiments.recovery import (
-    CONFIGS,
-    RunConfig,
-    clean_row,
-    derive_mot17,
-    run_group,
-    write_plot,
-    write_table,
-)
+from trackfuse.compare import RunConfig, clean_row, write_plot, write_table
+from trackfuse.experiments.recovery import CONFIGS, derive_mot17, run_group
 from trackfuse.io.atomic import atomic_write_text
 from trackfuse.sim import simulate_corpus
 

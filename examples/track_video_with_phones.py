@@ -12,7 +12,7 @@ ones dashed, predicted spans with their spread, phone ids in the labels).
 
 Without phone logs it runs camera-only (detector + tracker + gap filler). A sequence folder
 (with seqinfo.ini) may be given instead of a video: its own det/det.txt and phones are used
-(`trackfuse.pipeline.track_sequence`).
+(`trackfuse.run.track_sequence`).
 
 Two runs to try:
 
@@ -45,8 +45,10 @@ from trackfuse.association.matcher import PhoneMatcher
 from trackfuse.detectors.depth import ChainedDepth, GroundPlaneDepth, HeightPriorDepth, WithDepth
 from trackfuse.detectors.factory import make_detector
 from trackfuse.draw import render_video
+from trackfuse.fill.registry import make_infiller
 from trackfuse.io import datasets as ds
-from trackfuse.pipeline import Pipeline, PipelineConfig, load_infiller, track_sequence
+from trackfuse.pipeline import Pipeline, PipelineConfig
+from trackfuse.run import track_sequence
 from trackfuse.tracker import Tracker
 
 IMAGE_EXT = (".jpg", ".jpeg", ".png", ".bmp")
@@ -114,7 +116,14 @@ def track_video(
     source, out = Path(source), Path(out)
     if (source / "seqinfo.ini").is_file():
         det = "file" if detector == "mog2" and (source / "det" / "det.txt").is_file() else detector
-        return track_sequence(source, out, detector=det, infill=infill, video=True)
+        run = track_sequence(source, out, detector=det, infill=infill, video=True)
+        return {
+            "frames": run.frames,
+            "tracks": run.tracks,
+            "phones_used": run.phones_used,
+            "detector_failures": run.detector_failures,
+            "video": str(run.video),
+        }
     images, video_fps, size, n = frames_of(source)
     rate = float(fps or video_fps or 10.0)
     if max_frames is not None:
@@ -140,7 +149,7 @@ def track_video(
         det,
         Tracker(image_size=size, frame_rate=rate),
         matcher,
-        load_infiller(infill, max_gap_s=10.0 if matcher else 1.0),
+        make_infiller(infill, max_gap_s=10.0 if matcher else 1.0),
         config=PipelineConfig(lag_frames=lag),
     )
     k = 0

@@ -1,8 +1,9 @@
 """trackfuse.predictor: LTrajDiff, its sampler, the learned baselines, training, checkpoints.
 
 Public entry points (imported lazily, so `import trackfuse.predictor` does not load torch):
-- `load_infiller(path=None, **kw)` / `PredictorInfiller` / `LTrajDiffInfiller`: any checkpoint
-  behind trackfuse.fill.base.Infiller (None: the shipped weights/ltrajdiff.pt).
+- `PredictorInfiller(path=None, **kw)` / `LTrajDiffInfiller`: any checkpoint behind
+  trackfuse.fill.base.Infiller (None: the shipped weights/ltrajdiff.pt); the `--infill` spec
+  factory that wraps them for tracks of any length is `trackfuse.fill.registry.make_infiller`.
 - `train(name, train_windows, val_windows, ...)`, `TrainConfig`: the one training loop.
 - `load_windows(folders, WindowConfig())`, `Windows`: windows cut from sequence folders.
 - `load_checkpoint(path)`, `save_checkpoint(...)`; `LTrajDiff`, `LTrajDiffConfig`.
@@ -14,7 +15,6 @@ import importlib
 from typing import Any
 
 _EXPORTS = {
-    "load_infiller": "infiller",
     "PredictorInfiller": "infiller",
     "LTrajDiffInfiller": "infiller",
     "train": "train",

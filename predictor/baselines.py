@@ -21,20 +21,20 @@ trackfuse.fill.classic' `LinearInfiller` and `KalmanInfiller`; the experiments u
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from trackfuse.config import Config, bounded
 from trackfuse.predictor.model import LAYOUT_DIM, encoder
-from trackfuse.predictor.windows import _check_bounds
 
 REGRESSION_MODELS = ("lstm", "transformer", "unet", "xtranslator", "hivt")
 
 
 @dataclass(frozen=True, kw_only=True)
-class BaselineConfig:
+class BaselineConfig(Config):
     """Shared hyper-parameters of the regression baselines.
 
     Attributes:
@@ -45,20 +45,20 @@ class BaselineConfig:
     """
 
     name: str = "transformer"
-    length: int = field(default=50, metadata={"bounds": (2, 1000)})
-    phone_dim: int = field(default=22, metadata={"bounds": (0, 256)})
-    d_model: int = field(default=64, metadata={"bounds": (8, 1024)})
-    n_heads: int = field(default=4, metadata={"bounds": (1, 32)})
-    n_layers: int = field(default=2, metadata={"bounds": (1, 12)})
-    d_ff: int = field(default=128, metadata={"bounds": (8, 4096)})
-    dropout: float = field(default=0.1, metadata={"bounds": (0.0, 0.9)})
+    length: int = bounded(50, 2, 1000, integer=True)
+    phone_dim: int = bounded(22, 0, 256, integer=True)
+    d_model: int = bounded(64, 8, 1024, integer=True)
+    n_heads: int = bounded(4, 1, 32, integer=True)
+    n_layers: int = bounded(2, 1, 12, integer=True)
+    d_ff: int = bounded(128, 8, 4096, integer=True)
+    dropout: float = bounded(0.1, 0.0, 0.9)
     use_rms: bool = True
-    fixed_mask_ratio: float = field(default=0.75, metadata={"bounds": (0.0, 0.98)})
+    fixed_mask_ratio: float = bounded(0.75, 0.0, 0.98)
     use_mobile: bool = True
     use_visual: bool = True
 
     def __post_init__(self) -> None:
-        _check_bounds(self)
+        super().__post_init__()  # the bounded fields
         if self.name not in REGRESSION_MODELS:
             raise ValueError(f"unknown baseline {self.name!r}; choose from {REGRESSION_MODELS}")
         if self.d_model % self.n_heads:

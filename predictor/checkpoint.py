@@ -2,17 +2,18 @@
 
 Layout of the file (torch.save of a dict of plain types and tensors, loaded weights_only):
 
-    format "trackfuse-predictor", version 1, model (name), config (dict), normalizer (dict),
+    format "trackfuse-predictor", version 2, model (name), config (dict), normalizer (dict),
     window (WindowConfig as dict), data (free description: sources, counts, seed),
     state_dict (the best weights), train_state (None, or everything `--resume` needs:
     last weights, optimiser, learning-rate schedule, random generators, epoch, history).
 
-Config fields added after the format was fixed are read with their legacy values when a file
-lacks them (`config_dict`): an LTrajDiff / MID checkpoint without `residual` loads as
-residual=False, the model it was trained as; one without `base_kind` as "internal" (its own
-linear / velocity base, not the PDR fill). Written atomically (temporary file + rename).
-Loading a file of another format or version, or one whose weights do not fit the config,
-raises ValueError naming the file and the mismatch.
+The stored config holds every field of the model's config: a file lacking one is refused
+rather than read with a default that may not be what it was trained as. Version 2 dropped
+version 1's fill-in of the fields added after version-1 files were first written (version
+2's configs are those of version 1 with every field present); a version-1 file is refused
+with one line that says to retrain. Written atomically (temporary file + rename). Loading a
+file of another format or version, or one whose config or weights do not fit this
+trackfuse, raises ValueError naming the file and the mismatch.
 """
 
 from __future__ import annotations
@@ -27,12 +28,12 @@ import torch.nn as nn
 
 from trackfuse.io.atomic import atomic_path
 from trackfuse.predictor.baselines import REGRESSION_MODELS, BaselineConfig, build_baseline
-from trackfuse.predictor.model import LEGACY_CONFIG, LTrajDiff, LTrajDiffConfig, mid_config
+from trackfuse.predictor.model import LTrajDiff, LTrajDiffConfig, mid_config
 from trackfuse.predictor.normalize import Normalizer
 from trackfuse.predictor.windows import WindowConfig
 
 FORMAT = "trackfuse-predictor"
-VERSION = 1
+VERSION = 2  # 2: no legacy fill-in of missing config fields (version 1 had one)
 DIFFUSION_MODELS = ("ltrajdiff", "mid")
 MODEL_NAMES = (*DIFFUSION_MODELS, *REGRESSION_MODELS)
 DEFAULT_WEIGHTS = Path(__file__).resolve().parent / "weights" / "ltrajdiff.pt"
@@ -126,20 +127,27 @@ def read_payload(path: str | Path) -> dict:
         )
     if payload.get("version") != VERSION:
         raise ValueError(
-            f"{path}: checkpoint version {payload.get('version')} is not supported (this trackfuse "
-            f"reads version {VERSION}); retrain with `trackfuse train`"
+            f"{path}: checkpoint version {payload.get('version')!r} is not supported (this "
+            f"trackfuse reads version {VERSION}); retrain it with `trackfuse train`"
         )
     return payload
 
 
 def config_dict(name: str, stored: dict) -> dict:
-    """The stored config of model `name` with the fields it predates filled in with the values
-    that reproduce its behaviour (`model.LEGACY_CONFIG`: e.g. residual=False)."""
+    """The stored config of model `name` as `make_config` keyword arguments.
+
+    Raises:
+        ValueError: a field of the model's config is missing (the file was not written by
+            `save_checkpoint` of this version).
+    """
     d = dict(stored)
-    if name in DIFFUSION_MODELS:
-        d = {**LEGACY_CONFIG, **d}
-    else:
+    if name not in DIFFUSION_MODELS:
         d.pop("name", None)
+    if name in MODEL_NAMES:
+        cls = LTrajDiffConfig if name in DIFFUSION_MODELS else BaselineConfig
+        missing = sorted(_fields(cls) - set(d) - {"name"})
+        if missing:
+            raise ValueError(f"config lacks the fields {missing}")
     return d
 
 

@@ -362,11 +362,6 @@ class PredictorInfiller(Infiller):
         return out, spread
 
 
-def load_infiller(path: str | Path | None = None, **kwargs) -> PredictorInfiller:  # noqa: ANN003
-    """`PredictorInfiller` for a checkpoint file (None: the shipped LTrajDiff weights)."""
-    return PredictorInfiller(path, **kwargs)
-
-
 class LTrajDiffInfiller(PredictorInfiller):
     """The LTrajDiff filler (DDIM, 5 steps by default); refuses a checkpoint of another model."""
 

@@ -34,28 +34,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from trackfuse.config import Config, bounded
 from trackfuse.predictor.scheduler import DDPMScheduler, sample_loop
-from trackfuse.predictor.windows import _check_bounds
 
 LAYOUT_DIM = 5
 BASE_EXTRAPOLATIONS = ("constant", "velocity")
 BASE_KINDS = ("internal", "pdr")
-#: the values of the fields added after version-1 checkpoints were first written that
-#: reproduce the behaviour of those checkpoints (a missing key loads as these)
-LEGACY_CONFIG = {"residual": False, "base_extrapolation": "constant", "base_max_offset": 1.0,
-                 "seen_loss_weight": 1.0, "residual_scale": 1.0,
-                 "base_kind": "internal", "size_scale_px": 0.0, "zero_init_out": False,
-                 "gap_scale_frames": 0.0}  # fmt: skip
-
-
 @dataclass(frozen=True, kw_only=True)
-class LTrajDiffConfig:
+class LTrajDiffConfig(Config):
     """LTrajDiff hyper-parameters (CPU-sized defaults; the prototype used width 512).
 
     Attributes:
@@ -78,7 +70,6 @@ class LTrajDiffConfig:
         residual: diffuse the residual r_0 = x_0 - base over `residual_base` of the seen
             frames instead of x_0 itself; the sample is base + r. Only where use_visual is on:
             the "w/o visual" model has no seen frames, its base is 0 (it diffuses x_0).
-            Checkpoints written before this field existed load with residual=False.
         base_extrapolation: the base before the first / after the last seen frame:
             "constant" (the nearest seen layout) or "velocity" (continue the velocity of the
             two nearest seen frames, the offset clamped to +-`base_max_offset`).
@@ -104,8 +95,7 @@ class LTrajDiffConfig:
             no phone, no IMU channel; frames it leaves NaN) the internal base is used, per
             window / frame. Only with the residual and both inputs on: the "w/o visual" and
             "w/o mobile" ablations have no boxes / no phone to dead-reckon and use the
-            internal base (w/o visual: none). Checkpoints without the field load as
-            "internal".
+            internal base (w/o visual: none).
         size_scale_px: 0 (off), or a box height in pixels: the residual of a window whose
             last seen box is h pixels tall is scaled by k = clip(h / size_scale_px, 0.05, 1)
             on top of `residual_scale` in cx, cy, w, h (not depth, whose errors grow with
@@ -115,13 +105,13 @@ class LTrajDiffConfig:
             for a 5 px wide far person as for a near one, which costs the small boxes most of
             their IoU; with k the error shrinks with the box below the reference height (the
             median box is 87 px tall on the simulated training windows). Needs the anchor
-            height (`size_factor`); checkpoints without the field load as 0.
+            height (`size_factor`).
         zero_init_out: start the denoiser's output layer at zero, so that the untrained
             y_0-predicting residual model returns its base exactly and training can only
             move it from there (as DiT and ControlNet zero-start their last layers). Off, a
             randomly initialised output adds a random residual that short trainings do not
             remove (after one CPU minute: IoU-D 0.78 against its base's 0.92). It changes
-            only the initialisation: checkpoints without the field load as False.
+            only the initialisation.
         gap_scale_frames: 0 (off), or G frames: the residual of a hidden frame d frames from
             the nearest seen one is scaled by min(1, d / G) on top of the other scales (seen
             frames: 1 / G; a window with no seen frame: 1), i.e. the diffusion runs over
@@ -130,23 +120,22 @@ class LTrajDiffConfig:
             same spread everywhere and the network's output error shrinks where the base is
             already right (after one CPU minute without it the network shifted well-seen
             windows by about a pixel, which costs narrow boxes a tenth of their IoU). Larger
-            G trusts the base further from the seen frames. Checkpoints without the field
-            load as 0.
+            G trusts the base further from the seen frames.
     """
 
-    length: int = field(default=50, metadata={"bounds": (2, 1000)})
-    phone_dim: int = field(default=22, metadata={"bounds": (0, 256)})
-    d_model: int = field(default=64, metadata={"bounds": (8, 1024)})
-    n_heads: int = field(default=4, metadata={"bounds": (1, 32)})
-    n_enc_layers: int = field(default=2, metadata={"bounds": (1, 12)})
-    n_dec_layers: int = field(default=2, metadata={"bounds": (1, 12)})
-    d_ff: int = field(default=128, metadata={"bounds": (8, 4096)})
-    dropout: float = field(default=0.1, metadata={"bounds": (0.0, 0.9)})
-    diffusion_steps: int = field(default=1000, metadata={"bounds": (2, 10000)})
+    length: int = bounded(50, 2, 1000, integer=True)
+    phone_dim: int = bounded(22, 0, 256, integer=True)
+    d_model: int = bounded(64, 8, 1024, integer=True)
+    n_heads: int = bounded(4, 1, 32, integer=True)
+    n_enc_layers: int = bounded(2, 1, 12, integer=True)
+    n_dec_layers: int = bounded(2, 1, 12, integer=True)
+    d_ff: int = bounded(128, 8, 4096, integer=True)
+    dropout: float = bounded(0.1, 0.0, 0.9)
+    diffusion_steps: int = bounded(1000, 2, 10000, integer=True)
     schedule: str = "cosine"
     prediction_type: str = "sample"
     use_rms: bool = True
-    fixed_mask_ratio: float = field(default=0.75, metadata={"bounds": (0.0, 0.98)})
+    fixed_mask_ratio: float = bounded(0.75, 0.0, 0.98)
     use_tam: bool = True
     use_lem: bool = True
     use_mfm: bool = True
@@ -154,16 +143,16 @@ class LTrajDiffConfig:
     use_visual: bool = True
     residual: bool = True
     base_extrapolation: str = "velocity"
-    base_max_offset: float = field(default=2.0, metadata={"bounds": (0.0, 100.0)})
-    seen_loss_weight: float = field(default=0.3, metadata={"bounds": (0.0, 1.0)})
-    residual_scale: float = field(default=0.1, metadata={"bounds": (1e-3, 100.0)})
+    base_max_offset: float = bounded(2.0, 0.0, 100.0)
+    seen_loss_weight: float = bounded(0.3, 0.0, 1.0)
+    residual_scale: float = bounded(0.1, 1e-3, 100.0)
     base_kind: str = "pdr"
-    size_scale_px: float = field(default=80.0, metadata={"bounds": (0.0, 1e5)})
+    size_scale_px: float = bounded(80.0, 0.0, 1e5)
     zero_init_out: bool = True
-    gap_scale_frames: float = field(default=10.0, metadata={"bounds": (0.0, 1000.0)})
+    gap_scale_frames: float = bounded(10.0, 0.0, 1000.0)
 
     def __post_init__(self) -> None:
-        _check_bounds(self)
+        super().__post_init__()  # the bounded fields
         if self.d_model % self.n_heads:
             raise ValueError(f"d_model {self.d_model} must be divisible by n_heads {self.n_heads}")
         if self.prediction_type not in ("epsilon", "sample"):

@@ -25,7 +25,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +33,7 @@ import torch
 import torch.distributed as dist
 import torch.nn as nn
 
+from trackfuse.config import Config, bounded
 from trackfuse.predictor.checkpoint import (
     MODEL_NAMES,
     build_model,
@@ -46,7 +47,6 @@ from trackfuse.predictor.pdr_base import PdrBaseSource, to_model_space
 from trackfuse.predictor.windows import (
     WindowConfig,
     Windows,
-    _check_bounds,
     load_windows,
     split_by_scene,
 )
@@ -56,7 +56,7 @@ PHONE_COST_MODEL = "xtranslator-cost"
 
 
 @dataclass(frozen=True, kw_only=True)
-class TrainConfig:
+class TrainConfig(Config):
     """Training settings.
 
     Attributes:
@@ -80,23 +80,23 @@ class TrainConfig:
             The raw weights keep training and are in the training state for --resume.
     """
 
-    epochs: int = field(default=30, metadata={"bounds": (1, 100000)})
-    patience: int = field(default=5, metadata={"bounds": (1, 100000)})
-    min_delta: float = field(default=1e-3, metadata={"bounds": (0.0, 1.0)})
-    batch_size: int = field(default=256, metadata={"bounds": (1, 65536)})
-    lr: float = field(default=1e-3, metadata={"bounds": (1e-7, 1.0)})
-    lr_gamma: float = field(default=0.98, metadata={"bounds": (0.5, 1.0)})
-    weight_decay: float = field(default=0.0, metadata={"bounds": (0.0, 1.0)})
-    grad_clip: float = field(default=1.0, metadata={"bounds": (0.0, 1e6)})
-    seed: int = field(default=0, metadata={"bounds": (0, 2**31 - 1)})
-    val_fraction: float = field(default=0.1, metadata={"bounds": (0.0, 0.9)})
-    max_minutes: float = field(default=0.0, metadata={"bounds": (0.0, 1e6)})
+    epochs: int = bounded(30, 1, 100000, integer=True)
+    patience: int = bounded(5, 1, 100000, integer=True)
+    min_delta: float = bounded(1e-3, 0.0, 1.0)
+    batch_size: int = bounded(256, 1, 65536, integer=True)
+    lr: float = bounded(1e-3, 1e-7, 1.0)
+    lr_gamma: float = bounded(0.98, 0.5, 1.0)
+    weight_decay: float = bounded(0.0, 0.0, 1.0)
+    grad_clip: float = bounded(1.0, 0.0, 1e6)
+    seed: int = bounded(0, 0, 2**31 - 1, integer=True)
+    val_fraction: float = bounded(0.1, 0.0, 0.9)
+    max_minutes: float = bounded(0.0, 0.0, 1e6)
     device: str = "cpu"
     group_batches: bool = False
-    ema: float = field(default=0.999, metadata={"bounds": (0.0, 0.99999)})
+    ema: float = bounded(0.999, 0.0, 0.99999)
 
     def __post_init__(self) -> None:
-        _check_bounds(self)
+        super().__post_init__()  # the bounded fields
 
 
 @dataclass

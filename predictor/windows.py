@@ -28,19 +28,20 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from trackfuse.channels import PHONE_CHANNELS
+from trackfuse.config import Config, bounded
 
 F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True, kw_only=True)
-class WindowConfig:
+class WindowConfig(Config):
     """How windows are cut.
 
     Attributes:
@@ -53,14 +54,14 @@ class WindowConfig:
         min_visibility: gt visibility at or above which a frame counts as seen by the camera.
     """
 
-    length: int = field(default=50, metadata={"bounds": (2, 1000)})
-    stride: int = field(default=10, metadata={"bounds": (1, 1000)})
-    frame_rate_hz: float = field(default=10.0, metadata={"bounds": (0.1, 1000.0)})
+    length: int = bounded(50, 2, 1000, integer=True)
+    stride: int = bounded(10, 1, 1000, integer=True)
+    frame_rate_hz: float = bounded(10.0, 0.1, 1000.0)
     channels: tuple[str, ...] = PHONE_CHANNELS
-    min_visibility: float = field(default=0.25, metadata={"bounds": (0.0, 1.0)})
+    min_visibility: float = bounded(0.25, 0.0, 1.0)
 
     def __post_init__(self) -> None:
-        _check_bounds(self)
+        super().__post_init__()  # the bounded fields
         if self.stride > self.length:
             raise ValueError(
                 f"WindowConfig.stride ({self.stride}) must be <= length ({self.length})"
@@ -73,18 +74,6 @@ class WindowConfig:
         if len(set(self.channels)) != len(self.channels):
             raise ValueError(f"WindowConfig.channels has duplicates: {self.channels}")
         object.__setattr__(self, "channels", tuple(self.channels))
-
-
-def _check_bounds(cfg: object) -> None:
-    """Raise ValueError for a dataclass field outside its metadata["bounds"] (inclusive)."""
-    for name, f in cfg.__dataclass_fields__.items():  # type: ignore[attr-defined]
-        bounds = f.metadata.get("bounds")
-        if bounds is None:
-            continue
-        value = getattr(cfg, name)
-        lo, hi = bounds
-        if not (lo <= value <= hi):
-            raise ValueError(f"{type(cfg).__name__}.{name} = {value} is outside [{lo}, {hi}]")
 
 
 @dataclass(frozen=True, eq=False)

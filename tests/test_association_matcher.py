@@ -10,11 +10,11 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from trackfuse.association.geometry import PinholeCamera
 from trackfuse.association.matcher import MatcherConfig, PhoneMatcher, phone_frame_from_arrays
+from trackfuse.geometry import CameraModel
 from trackfuse.types import PhoneFrame, State
 
-CAM = PinholeCamera(fx=1000.0, fy=1000.0, cx=640.0, cy=360.0, height_m=3.0, pitch_deg=8.0)
+CAM = CameraModel(fx=1000.0, fy=1000.0, cx=640.0, cy=360.0, height_m=3.0, pitch_deg=8.0)
 FPS = 10.0
 G = 9.80665
 
@@ -202,7 +202,7 @@ def synth_scene(
 
 
 def run_gt_tracks(
-    scene: Scene, config: MatcherConfig, camera: PinholeCamera | None = CAM
+    scene: Scene, config: MatcherConfig, camera: CameraModel | None = CAM
 ) -> tuple[float, int, PhoneMatcher]:
     """Feed perfect tracks (person index + 1 = track id) and return IDP and matched count."""
     m = PhoneMatcher(config, camera=camera, image_size=(1280, 720), frame_rate=FPS)
@@ -380,7 +380,9 @@ def test_time_must_increase():
         ("weight_rssi", -0.1),
         ("weight_learned", -1.0),
         ("null_learned", 0.0),
-        ("detection_range_sigmas", 0.0),
+        ("birth_range_sigmas", 0.0),
+        ("gate_min_frames", 0),
+        ("competition", 1.5),
         ("nlos_excess_m", -0.5),
         ("nlos_bias_m", float("nan")),
     ],
@@ -403,7 +405,7 @@ def test_duplicate_phone_ids_are_merged_with_warning():
 
 
 def test_no_camera_falls_back_with_one_warning():
-    import trackfuse.association.geometry as geo
+    import trackfuse.geometry as geo
 
     geo._warned_default = False
     with pytest.warns(UserWarning, match="default camera"):

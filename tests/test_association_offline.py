@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from trackfuse.association import offline
-from trackfuse.io.datasets import CameraModel
+from trackfuse.geometry import CameraModel
 from trackfuse.types import PhoneFrame, Source, State, Track
 
 CAM = CameraModel(1000.0, 1000.0, 640.0, 360.0)
@@ -30,23 +30,23 @@ def _phone_frames(n: int, ranges: dict[str, float], rng: np.random.Generator) ->
     return out
 
 
-def test_phone_tables_stack_and_mark_missing() -> None:
+def test_phone_frame_tables_stack_and_mark_missing() -> None:
     rng = np.random.default_rng(0)
     frames = _phone_frames(3, {"a": 5.0, "b": 9.0}, rng)
     frames[1] = None
-    tab = offline.phone_tables(frames, np.arange(3) / FPS)
+    tab = offline.phone_frame_tables(frames, np.arange(3) / FPS)
     assert tab.ids == ["a", "b"]
     assert tab.ftm.shape == (2, 3, 2) and tab.imu.shape == (2, 3, 19)
     assert np.isnan(tab.ftm[:, 1]).all() and np.isfinite(tab.ftm[:, [0, 2], 0]).all()
     with pytest.raises(ValueError, match="phone frames"):
-        offline.phone_tables(frames, np.arange(4) / FPS)
+        offline.phone_frame_tables(frames, np.arange(4) / FPS)
 
 
 def test_scores_favour_the_phone_at_the_tracks_range() -> None:
     rng = np.random.default_rng(1)
     n = 60
     frames = _phone_frames(n, {"near": 8.0, "far": 16.0}, rng)
-    tab = offline.phone_tables(frames, np.arange(n) / FPS)
+    tab = offline.phone_frame_tables(frames, np.arange(n) / FPS)
     tracks = [_track(1, np.arange(1, n + 1), 8.0), _track(2, np.arange(1, n + 1), 16.0)]
     s = offline.track_phone_scores(tracks, tab, CAM, frame_rate=FPS)
     assert s.shape == (2, 2)
@@ -57,7 +57,7 @@ def test_scores_favour_the_phone_at_the_tracks_range() -> None:
 
 def test_a_track_never_seen_gives_no_evidence() -> None:
     rng = np.random.default_rng(2)
-    tab = offline.phone_tables(_phone_frames(20, {"a": 8.0}, rng), np.arange(20) / FPS)
+    tab = offline.phone_frame_tables(_phone_frames(20, {"a": 8.0}, rng), np.arange(20) / FPS)
     t = _track(1, np.arange(1, 11), 8.0)
     t.states[:] = State.OCCLUDED
     assert offline.track_phone_scores([t], tab, CAM, frame_rate=FPS)[0, 0] == 0.0

@@ -10,7 +10,7 @@ import warnings
 import numpy as np
 import pytest
 
-import trackfuse.association.geometry as geo
+import trackfuse.geometry as geo
 from trackfuse import boxes as bx
 from trackfuse.association.matcher import MatcherConfig, PhoneMatcher
 from trackfuse.io.datasets import Sequence

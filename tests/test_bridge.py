@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from trackfuse.channels import GRAV, GYR, LIN, N_PHONE
 from trackfuse.fill.base import InfillBatch
-from trackfuse.fill.classic import LinearInfiller, make_infiller
+from trackfuse.fill.classic import LinearInfiller
 from trackfuse.fill.pdr import (
     BRIDGE,
     EXTRAPOLATE,
@@ -19,7 +19,8 @@ from trackfuse.fill.pdr import (
     foot_to_ground,
     ground_to_image,
 )
-from trackfuse.io.datasets import CameraModel
+from trackfuse.fill.registry import make_infiller
+from trackfuse.geometry import CameraModel
 
 CAM = CameraModel(fx=800.0, fy=800.0, cx=640.0, cy=360.0, height_m=3.5, pitch_deg=17.0)
 HEIGHT_M, WIDTH_M = 1.7, 0.5

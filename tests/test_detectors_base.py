@@ -7,7 +7,7 @@ import pytest
 
 from trackfuse.detectors import Detector, HOGDetector, MOG2Detector, as_bgr_uint8, nms
 from trackfuse.detectors.depth import HeightPriorDepth, WithDepth
-from trackfuse.io.datasets import CameraModel
+from trackfuse.geometry import CameraModel
 
 
 @pytest.mark.parametrize(

@@ -16,7 +16,7 @@ from trackfuse.detectors import (
     HeightPriorDepth,
     WithDepth,
 )
-from trackfuse.io.datasets import CameraModel
+from trackfuse.geometry import CameraModel
 from trackfuse.types import Detections
 
 FX = FY = 800.0

@@ -11,8 +11,8 @@ import pytest
 
 from trackfuse.detectors import FileDetector, HeightPriorDepth
 from trackfuse.detectors.evaluate import depth_errors, evaluate_detector, main
+from trackfuse.geometry import CameraModel
 from trackfuse.io.datasets import (
-    CameraModel,
     DepthTable,
     GroundTruth,
     SeqInfo,

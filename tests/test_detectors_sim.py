@@ -13,7 +13,7 @@ from trackfuse.association.assignment import linear_assignment
 from trackfuse.boxes import iou_matrix, tlwh_to_xyxy
 from trackfuse.detectors import GroundPlaneDepth, HeightPriorDepth, MOG2Detector
 from trackfuse.detectors.evaluate import depth_errors
-from trackfuse.io.datasets import CameraModel
+from trackfuse.geometry import CameraModel
 
 sim = pytest.importorskip("trackfuse.sim")
 

@@ -8,7 +8,8 @@ from filterpy.kalman import rts_smoother
 
 from trackfuse import kalman as kf
 from trackfuse.fill.base import InfillBatch
-from trackfuse.fill.classic import KalmanInfiller, LinearInfiller, make_infiller
+from trackfuse.fill.classic import KalmanInfiller, LinearInfiller
+from trackfuse.fill.registry import make_infiller
 
 
 def _batch(layouts: np.ndarray, mask: np.ndarray, times: np.ndarray, valid=None) -> InfillBatch:

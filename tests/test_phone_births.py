@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from trackfuse.association.matcher import PhoneMatcher
-from trackfuse.io.datasets import CameraModel
+from trackfuse.geometry import CameraModel
 from trackfuse.tracker import Tracker, TrackerConfig
 from trackfuse.types import Detections, PhoneFrame, State
 

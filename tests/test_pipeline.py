@@ -11,14 +11,10 @@ import pytest
 
 from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
 from trackfuse.fill.classic import LinearInfiller
-from trackfuse.pipeline import (
-    FrameResult,
-    Pipeline,
-    PipelineConfig,
-    SpanWindowInfiller,
-    load_infiller,
-    track_sequence,
-)
+from trackfuse.fill.registry import make_infiller
+from trackfuse.fill.window import SpanWindowInfiller
+from trackfuse.pipeline import FrameResult, Pipeline, PipelineConfig
+from trackfuse.run import run_sequence, track_sequence
 from trackfuse.tracker import Tracker
 from trackfuse.types import Detections, PhoneFrame, Source, State, Track
 
@@ -356,17 +352,17 @@ def test_a_base_taking_filler_reports_the_base_spread_too(
     np.testing.assert_allclose(plain.spread[0, 40:45], 1.5)
 
 
-def test_load_infiller_specs_and_bad_checkpoints(tmp_path: Path) -> None:
-    assert load_infiller("none") is None
-    assert isinstance(load_infiller("linear"), LinearInfiller)
+def test_make_infiller_specs_and_bad_checkpoints(tmp_path: Path) -> None:
+    assert make_infiller("none") is None
+    assert isinstance(make_infiller("linear"), LinearInfiller)
     with pytest.raises(ValueError, match="unknown infiller"):
-        load_infiller("cubic")
+        make_infiller("cubic")
     with pytest.raises(FileNotFoundError, match="not found"):
-        load_infiller(str(tmp_path / "missing.pt"))
+        make_infiller(str(tmp_path / "missing.pt"))
     bad = tmp_path / "corrupt.pt"
     bad.write_bytes(b"this is not a checkpoint")
     with pytest.raises(ValueError, match="corrupt.pt"):
-        load_infiller(str(bad))
+        make_infiller(str(bad))
 
 
 @pytest.fixture(scope="module")
@@ -381,12 +377,12 @@ def test_track_sequence_runs_the_pipeline_on_a_folder(scene_dir: Path, tmp_path:
     from trackfuse.io.datasets import read_tracks_csv
 
     info = track_sequence(scene_dir, tmp_path / "a", infill="linear", phones=True)
-    assert info["frames"] == 150 and info["phones_used"] and info["tracks"] > 0
+    assert info.frames == 150 and info.phones_used and info.tracks > 0
     tracks = read_tracks_csv(tmp_path / "a" / "tracks.csv")
-    assert len(tracks) == info["tracks"]
+    assert len(tracks) == info.tracks
     assert any(t.phone_id for t in tracks)
     cam = track_sequence(scene_dir, tmp_path / "b", infill="none", phones=False)
-    assert not cam["phones_used"]
+    assert not cam.phones_used
     assert not any(t.phone_id for t in read_tracks_csv(tmp_path / "b" / "tracks.csv"))
 
 
@@ -418,7 +414,7 @@ def test_phone_logs_that_end_early_and_a_short_video(scene_dir: Path, tmp_path: 
     pipe.detector = make_detector("file", seq)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        tracks = pipe.run(seq, max_frames=120)  # the "video" is shorter than the logs too
+        tracks = run_sequence(pipe, seq, max_frames=120)  # the "video" is shorter than the logs too
     seq.close()
     assert pipe.frame == 120
     # past the logs' end (t >= 5 s + 2 s silence) nothing is extended any more
@@ -451,7 +447,7 @@ def test_an_interrupted_run_leaves_the_previous_outputs_valid(
     seq = ds.Sequence.open(scene_dir)
     pipe = Pipeline(Interrupting(make_detector("file", seq)), Tracker(image_size=(1280, 720)))
     with pytest.raises(KeyboardInterrupt):  # not swallowed by detector_errors="skip"
-        pipe.run(seq)
+        run_sequence(pipe, seq)
     seq.close()
     assert (out / "tracks.txt").read_bytes() == before[0]
     assert (out / "tracks.csv").read_bytes() == before[1]
@@ -529,14 +525,3 @@ def test_stitching_puts_a_track_into_a_hidden_span_of_an_older_one() -> None:
     f3 = np.arange(5, 15)
     both = pipe._stitch([head, _hand_track(3, f3, np.ones(10, bool), "p1")])
     assert sorted(t.id for t in both) == [1, 3]
-
-
-def test_spread_calibration_benchmark_scores_predicted_boxes(scene_dir: Path) -> None:
-    """benchmarks.spread_calibration: |cx error| / spread of predicted boxes matched to the
-    ground truth, finite and positive, split by the distance from a detection."""
-    from benchmarks.spread_calibration import ratios
-
-    r = ratios(scene_dir, "pdr", 5)
-    both = np.asarray(r["near"] + r["far"])
-    assert len(both) > 0 and np.isfinite(both).all() and (both >= 0).all()
-    assert len(r["near"]) > 0  # PDR fills short gaps too

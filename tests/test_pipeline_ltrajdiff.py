@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from trackfuse.pipeline import Pipeline, PipelineConfig, SpanWindowInfiller, load_infiller
+from trackfuse.fill.registry import make_infiller
+from trackfuse.fill.window import SpanWindowInfiller
+from trackfuse.pipeline import Pipeline, PipelineConfig
 from trackfuse.tracker import Tracker
 from trackfuse.types import Detections, PhoneFrame, Source
 
@@ -50,7 +52,7 @@ class OnePhone:
 
 # LTrajDiff conditions only on boxes with a depth (predictor/infiller.py): give one.
 def test_ltrajdiff_extensions_carry_a_spread_from_several_samples(checkpoint: Path) -> None:
-    inf = load_infiller(str(checkpoint), samples=4, max_gap_s=10.0)
+    inf = make_infiller(str(checkpoint), samples=4, max_gap_s=10.0)
     assert isinstance(inf, SpanWindowInfiller)
     pipe = Pipeline(None, Tracker(image_size=(640, 480), frame_rate=10.0), OnePhone(), inf,
                     config=PipelineConfig(lag_frames=0, max_spread_frac=100.0))  # fmt: skip
@@ -70,7 +72,7 @@ def test_ltrajdiff_extensions_carry_a_spread_from_several_samples(checkpoint: Pa
     assert pipe.fill_calls == 2  # 10 hidden frames, 5 predicted per call (extension_stride)
     # the bound: a spread above 0 px stops the extension at once
     strict = Pipeline(None, Tracker(image_size=(640, 480), frame_rate=10.0), OnePhone(),
-                      load_infiller(str(checkpoint), samples=4),
+                      make_infiller(str(checkpoint), samples=4),
                       config=PipelineConfig(lag_frames=0, max_spread_frac=0.0))  # fmt: skip
     n = 0
     for k in range(1, 21):
@@ -101,14 +103,14 @@ def test_demo_runs_all_rows_with_a_checkpoint(checkpoint: Path, tmp_path: Path) 
     assert (out / "comparison.png").stat().st_size > 1000
 
 
-def test_load_infiller_samples_with_two_ddim_steps_unless_told(checkpoint: Path) -> None:
+def test_make_infiller_samples_with_two_ddim_steps_unless_told(checkpoint: Path) -> None:
     """y_0-predicting checkpoints (the shipped kind) sample with DDIM 2 in the pipeline by
     default; `steps` overrides; a step count below 1 is refused before anything loads."""
 
     def n_steps(inf: SpanWindowInfiller) -> int:
         return len(inf.inner.scheduler.timesteps)  # type: ignore[attr-defined]
 
-    assert n_steps(load_infiller(str(checkpoint))) == 2
-    assert n_steps(load_infiller(str(checkpoint), steps=5)) == 5
+    assert n_steps(make_infiller(str(checkpoint))) == 2
+    assert n_steps(make_infiller(str(checkpoint), steps=5)) == 5
     with pytest.raises(ValueError, match="steps must be >= 1"):
-        load_infiller(str(checkpoint), steps=0)
+        make_infiller(str(checkpoint), steps=0)

@@ -169,17 +169,17 @@ def test_checkpoint_of_another_channel_set(tmp_path) -> None:
 
 def test_shipped_default_checkpoint_loads_and_fills(windows) -> None:
     from trackfuse.predictor.checkpoint import DEFAULT_WEIGHTS
-    from trackfuse.predictor.infiller import load_infiller
+    from trackfuse.predictor.infiller import PredictorInfiller
 
     if not DEFAULT_WEIGHTS.is_file():
         pytest.skip(
-            f"no shipped checkpoint at {DEFAULT_WEIGHTS} (python -m trackfuse.predictor.make_default)"
+            f"no shipped checkpoint at {DEFAULT_WEIGHTS} (python -m trackfuse.experiments.make_default)"
         )
-    from trackfuse.io.datasets import CameraModel
+    from trackfuse.geometry import CameraModel
 
     # the camera of the synthetic people (the shipped model's residual base is the PDR fill)
     cam = CameraModel(900.0, 900.0, 640.0, 324.0, height_m=1.45, pitch_deg=0.0)
-    filler = load_infiller(camera=cam)
+    filler = PredictorInfiller(None, camera=cam)
     assert filler.name == "ltrajdiff" and filler.ckpt.window.length == 50
     assert DEFAULT_WEIGHTS.stat().st_size < 8 * 2**20  # a few MB
     m = _gap_mask(len(windows))

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from trackfuse.fill.base import InfillBatch
-from trackfuse.io.datasets import CameraModel
+from trackfuse.geometry import CameraModel
 from trackfuse.predictor.checkpoint import (
     Checkpoint,
     load_checkpoint,
@@ -121,14 +121,11 @@ def test_missing_camera_falls_back_to_internal_base_with_one_warning(windows):
     np.testing.assert_allclose(mixed[1][~m[1]], internal[1][~m[1]], rtol=1e-5, atol=1e-3)
 
 
-def test_old_checkpoint_without_base_kind_loads_with_the_internal_base(tmp_path, windows):
+def test_internal_base_checkpoint_round_trips_and_needs_no_camera(tmp_path, windows):
     torch.set_num_threads(1)
     ck = _checkpoint(windows, base_kind="internal", size_scale_px=0.0)  # the old formulation
     path = save_checkpoint(tmp_path / "old.pt", name="ltrajdiff", model=ck.model,
                            normalizer=ck.normalizer, window=ck.window)  # fmt: skip
-    payload = read_payload(path)
-    del payload["config"]["base_kind"]  # a file written before the field existed
-    torch.save(payload, path)
     loaded = load_checkpoint(path)
     assert loaded.config.base_kind == "internal" and not loaded.model.pdr_base
     assert make_config("ltrajdiff").base_kind == "pdr"  # the default of new models
@@ -269,15 +266,16 @@ def test_size_scaled_residual(windows):
     np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-4)
 
 
-def test_old_checkpoint_without_size_scale_loads_with_it_off(tmp_path, windows):
+def test_checkpoint_without_size_scale_is_refused(tmp_path, windows):
     ck = _checkpoint(windows, base_kind="pdr", size_scale_px=80.0)
     path = save_checkpoint(tmp_path / "ck.pt", name="ltrajdiff", model=ck.model,
                            normalizer=ck.normalizer, window=ck.window)  # fmt: skip
     assert load_checkpoint(path).config.size_scale_px == 80.0
     payload = read_payload(path)
-    del payload["config"]["size_scale_px"]
+    del payload["config"]["size_scale_px"]  # not read with a default it may not have had
     torch.save(payload, path)
-    assert load_checkpoint(path).config.size_scale_px == 0.0
+    with pytest.raises(ValueError, match="size_scale_px"):
+        load_checkpoint(path)
 
 
 def test_training_without_cameras_saves_the_internal_base(tmp_path):

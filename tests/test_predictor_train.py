@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from trackfuse.cli import main as cli_main
-from trackfuse.predictor.checkpoint import load_checkpoint, read_payload, save_checkpoint
+from trackfuse.predictor.checkpoint import VERSION, load_checkpoint, read_payload, save_checkpoint
 from trackfuse.predictor.train import TrainConfig, evaluate_loss, parse_overrides, train
 from trackfuse.predictor.windows import synthetic_windows, write_synthetic_sequence
 
@@ -202,11 +202,7 @@ def test_cli_train_on_sequence_folders(tmp_path, capsys) -> None:
     assert cli_main(["train", "--data", str(tmp_path / "nowhere"), "--out", str(out)]) == 1
 
 
-def test_residual_config_round_trips_and_old_checkpoints_load_as_residual_off(
-    data, tmp_path
-) -> None:
-    from trackfuse.predictor.model import LEGACY_CONFIG
-
+def test_residual_config_round_trips_and_old_checkpoints_fail_in_one_line(data, tmp_path) -> None:
     tr, va = data
     out = tmp_path / "res.pt"
     ov = {**TINY, "residual": True, "base_extrapolation": "velocity", "base_max_offset": 1.5,
@@ -217,20 +213,26 @@ def test_residual_config_round_trips_and_old_checkpoints_load_as_residual_off(
     for key, value in ov.items():
         assert getattr(ck.config, key) == value
     assert ck.model.residual
-    # a checkpoint written before the residual existed: its config lacks the new keys
     p = read_payload(out)
-    old_cfg = {k: v for k, v in p["config"].items() if k not in LEGACY_CONFIG}
+    assert p["version"] == VERSION == 2
+    # a version-1 file (written before the legacy fill-in of missing fields was dropped)
     old = tmp_path / "old.pt"
-    torch.save({**p, "config": old_cfg}, old)
-    legacy = load_checkpoint(old)
-    assert not legacy.config.residual and not legacy.model.residual
-    assert legacy.config.base_extrapolation == "constant"
-    assert legacy.config.seen_loss_weight == 1.0 and legacy.config.residual_scale == 1.0
-    for a, b in zip(legacy.model.parameters(), ck.model.parameters()):
-        assert torch.equal(a, b)  # the same weights, read as the paper's formulation
-    # resuming the old run: its config compares equal to a run with the legacy values
-    old_ts = tmp_path / "old_ts.pt"
-    torch.save({**p, "config": old_cfg}, old_ts)
-    train("ltrajdiff", tr, va, model_overrides={**TINY, **LEGACY_CONFIG},
-          cfg=TrainConfig(epochs=2, batch_size=16), out=old_ts, resume=True, progress=False)  # fmt: skip
-    assert read_payload(old_ts)["train_state"]["epoch"] == 2
+    torch.save({**p, "version": 1}, old)
+    with pytest.raises(ValueError) as err:
+        load_checkpoint(old)
+    msg = str(err.value)
+    assert "\n" not in msg
+    assert str(old) in msg and "version 1 is not supported" in msg
+    assert "reads version 2" in msg and "trackfuse train" in msg
+    # a current-version file whose config lacks a field is refused, not read with a default
+    lacking = tmp_path / "lacking.pt"
+    torch.save({**p, "config": {k: v for k, v in p["config"].items() if k != "residual"}}, lacking)
+    with pytest.raises(ValueError, match=r"lacks the fields \['residual'\]"):
+        load_checkpoint(lacking)
+
+
+def test_the_shipped_checkpoint_is_of_the_current_version() -> None:
+    from trackfuse.predictor.checkpoint import DEFAULT_WEIGHTS
+
+    assert read_payload(DEFAULT_WEIGHTS)["version"] == VERSION
+    assert load_checkpoint().name == "ltrajdiff"

@@ -11,15 +11,8 @@ import numpy as np
 import pytest
 
 from trackfuse import boxes as bx
-from trackfuse.experiments.recovery import (
-    Mot17Derivation,
-    RunConfig,
-    derive_mot17,
-    hidden_iou_d,
-    run_config,
-    targets,
-    write_table,
-)
+from trackfuse.compare import RunConfig, hidden_iou_d, run_config, targets, write_table
+from trackfuse.experiments.recovery import Mot17Derivation, derive_mot17
 from trackfuse.io import datasets as ds
 from trackfuse.types import Source, State, Track
 

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from trackfuse.cli import main
-from trackfuse.commands.track import track_sequence
 from trackfuse.detectors.files import rank_scores
 from trackfuse.io.datasets import DetectionTable, SeqInfo, read_tracks_csv, write_sequence
 from trackfuse.metrics.evaluate import evaluate_folder
+from trackfuse.run import track_sequence
 from trackfuse.types import Source, State
 
 FPS = 10.0
@@ -65,14 +65,15 @@ def test_infill_none_keeps_kalman_boxes(tmp_path) -> None:
     assert (t.sources[(t.frames >= 15) & (t.frames < 20)] == Source.KALMAN).all()
 
 
-def test_no_stitch_takes_the_tracker_path_and_stitch_the_pipeline(tmp_path, capsys) -> None:
+def test_every_option_takes_one_path_and_reports_the_tracker_time(tmp_path, capsys) -> None:
     seq = tmp_path / "walk"
     _write_seq(seq, "walk")
-    assert track_sequence(seq, tmp_path / "a", infill="linear", progress=False).timing == "pipeline"
+    stitched = track_sequence(seq, tmp_path / "a", infill="linear", progress=False)
     plain = track_sequence(seq, tmp_path / "b", infill="linear", stitch=False, progress=False)
-    assert plain.timing == "tracker"
+    assert stitched.tracker_ms_median > 0 and plain.tracker_ms_median > 0
+    assert plain.infill == "linear" and not plain.phones_used
     assert main(["track", str(seq), "--out", str(tmp_path / "c"), "--no-stitch"]) == 0
-    assert "tracker" in capsys.readouterr().out
+    assert "ms/frame (median)" in capsys.readouterr().out
     assert (tmp_path / "c" / "tracks.txt").read_bytes() == (
         tmp_path / "b" / "tracks.txt"
     ).read_bytes()

@@ -21,7 +21,6 @@ from trackfuse.tracker import (
     TrackerConfig,
     TrackSnapshot,
     _assign,
-    _assign_small,
     _iou,
 )
 from trackfuse.types import Detections, PhoneFrame, Source, State
@@ -273,65 +272,6 @@ def test_fast_assignment_equals_the_shared_solver() -> None:
         assert len(set(r.tolist())) == len(r) and len(set(c.tolist())) == len(c)
         assert (cost[r, c] <= 0.8).all()
         assert cost[r, c].sum() == pytest.approx(cost[ref[:, 0], ref[:, 1]].sum())
-
-
-def test_list_assignment_fast_paths_equal_the_numpy_ones() -> None:
-    # Small frames are associated in Python lists: the same pairs as `_assign` whenever its
-    # fast paths apply (None: a conflict, left to the shared solver), ties and inf included.
-    rng = np.random.default_rng(8)
-    solved = conflicts = 0
-    for _ in range(400):
-        n, m = rng.integers(0, 5, 2)
-        cost = rng.choice([0.1, 0.3, 0.5, 0.79, 0.8, 0.81, 0.95], (n, m))  # ties likely
-        cost[rng.random((n, m)) < 0.3] = np.inf
-        out = _assign_small(cost.tolist(), 0.8)
-        r, c = _assign(cost, 0.8)
-        if out is None:  # both fast paths failed: _assign went to the solver
-            conflicts += 1
-            assert len(r) > 0
-            continue
-        solved += 1
-        got = sorted(zip(*out))
-        assert got == sorted(zip(r.tolist(), c.tolist()))
-    assert solved > 200 and conflicts > 10
-
-
-@pytest.mark.parametrize("fuse_score", [True, False])
-def test_small_frame_path_gives_bit_identical_tracks(monkeypatch, fuse_score: bool) -> None:
-    """A seeded crowd (births, low scores, misses, crossings, tentative tracks) tracked with
-    the Python-float association for every frame and with the numpy one for every frame:
-    every output array equal to the bit."""
-    rng = np.random.default_rng(11)
-    people = rng.uniform([50, 150], [590, 330], (6, 2))
-    vel = rng.normal(0, 6, (6, 2))
-    frames = []
-    for _ in range(120):
-        people += vel
-        vel[(people[:, 0] < 30) | (people[:, 0] > 610), 0] *= -1
-        rows, scores = [], []
-        for cx, cy in people:
-            if rng.random() < 0.85:
-                rows.append(box(cx + rng.normal(0, 2), cy + rng.normal(0, 2)))
-                scores.append(float(rng.choice([0.95, 0.7, 0.3])))  # high and low scores
-        if rng.random() < 0.2:  # clutter
-            rows.append(box(rng.uniform(40, 600), rng.uniform(100, 380)))
-            scores.append(0.85)
-        frames.append(dets(*zip(rows, scores)) if rows else Detections.empty())
-    import trackfuse.tracker as tracker_module
-
-    outs = {}
-    for name, pairs in (("python", 10**9), ("numpy", 0)):
-        monkeypatch.setattr(tracker_module, "_SMALL_PAIRS", pairs)
-        trk = make(fuse_score=fuse_score)
-        outs[name] = [trk.update(d) for d in frames] + [trk.finalize()]
-    for a, b in zip(outs["python"][:-1], outs["numpy"][:-1]):
-        for name in ("ids", "layouts", "states", "sources", "scores"):
-            assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True)
-    assert len(outs["python"][-1]) == len(outs["numpy"][-1]) > 3
-    for a, b in zip(outs["python"][-1], outs["numpy"][-1]):
-        assert a.id == b.id
-        assert np.array_equal(a.layouts, b.layouts, equal_nan=True)
-        assert np.array_equal(a.frames, b.frames)
 
 
 def test_hot_path_box_conversions_equal_trackfuse_boxes() -> None:

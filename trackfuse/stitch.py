@@ -30,21 +30,37 @@ times in seconds.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-from trackfuse.types import Source, Track
+from trackfuse import boxes as bx
+from trackfuse.channels import PHONE_CHANNELS
+from trackfuse.config import bounded, check_bounds
+from trackfuse.fill.base import InfillBatch, Infiller
+from trackfuse.types import PhoneFrame, Source, State, Track
+
+N_PHONE_FEATURES = len(PHONE_CHANNELS)
 
 __all__ = [
+    "GapFill",
     "MotionStitchConfig",
     "TrackEnds",
     "candidate_pairs",
     "chains",
+    "concat_tracks",
+    "hidden_states",
     "motion_links",
+    "spread_of",
+    "stitch_by_motion",
+    "stitch_by_phone",
     "track_ends",
+    "track_rows",
+    "without_frames",
 ]
 
 F64 = NDArray[np.float64]
@@ -94,35 +110,23 @@ class MotionStitchConfig:
             drops links in crowds, where a wrong join is most likely.
     """
 
-    max_gap_s: float = 10.0
-    fit_s: float = 1.0
-    min_observed: int = 3
-    pos_sigma: float = 0.5
-    vel_sigma: float = 0.3
-    max_cost: float = 1.0
-    max_log_height: float = 0.25
-    log_height_per_s: float = 0.05
-    fill_max_gap_s: float = 6.0
-    crowd_ratio: float = 0.5
+    max_gap_s: float = bounded(10.0, 0.0, 1e6, "longest end-to-start gap, s")
+    fit_s: float = bounded(1.0, 0.0, 1e6, "end fit window, s")
+    min_observed: int = bounded(3, 1, 1e6, "observations an end needs", integer=True)
+    pos_sigma: float = bounded(0.5, 0.0, 1e6, "position tolerance, box heights")
+    vel_sigma: float = bounded(0.3, 0.0, 1e6, "tolerance growth, box heights per s")
+    max_cost: float = bounded(1.0, 0.0, 1e6, "gate on the link cost")
+    max_log_height: float = bounded(0.25, 0.0, 1e6, "size change gate, |log h ratio|")
+    log_height_per_s: float = bounded(0.05, 0.0, 1e6, "size change allowed per s")
+    fill_max_gap_s: float = bounded(6.0, 0.0, 1e6, "longest gap filled without a phone, s")
+    crowd_ratio: float = bounded(0.5, 0.0, 1e6, "error / nearest-other-person distance")
     free_target: bool = True
-    ambiguity: float = 0.0
+    ambiguity: float = bounded(0.0, 0.0, 1e6, "cost margin over the runner-up")
 
     def __post_init__(self) -> None:
-        for name in (
-            "max_gap_s", "fit_s", "pos_sigma", "vel_sigma", "max_cost", "max_log_height",
-            "log_height_per_s", "fill_max_gap_s", "crowd_ratio", "ambiguity",
-        ):  # fmt: skip
-            v = getattr(self, name)
-            if isinstance(v, bool) or not np.isfinite(v) or v < 0:
-                raise ValueError(
-                    f"MotionStitchConfig.{name} must be a finite number >= 0, got {v!r}"
-                )
+        check_bounds(self)
         if self.pos_sigma <= 0 and self.vel_sigma <= 0:
             raise ValueError("MotionStitchConfig: pos_sigma and vel_sigma cannot both be 0")
-        if int(self.min_observed) != self.min_observed or self.min_observed < 1:
-            raise ValueError(
-                f"MotionStitchConfig.min_observed must be an integer >= 1, got {self.min_observed!r}"
-            )
 
 
 @dataclass(frozen=True)
@@ -399,3 +403,256 @@ def observed_span(track: Track) -> tuple[int, int]:
     if len(f) == 0:
         f = track.frames
     return int(f[0]), int(f[-1])
+
+
+# ------------------------------------------------------------------ joining and filling
+def hidden_states(
+    layouts: F64, image_size: tuple[int, int] | None, out_of_view_fraction: float
+) -> NDArray[np.int8]:
+    """(N,) `State` codes of hidden (predicted) layouts (N, 5): out_of_view where less than
+    `out_of_view_fraction` of the box lies inside the image, else occluded (always occluded
+    without an image size)."""
+    lay = np.asarray(layouts, np.float64).reshape(-1, 5)
+    if image_size is None:
+        return np.full(len(lay), State.OCCLUDED, np.int8)
+    xyxy = bx.layout_to_xyxy(lay)
+    x1, y1, x2, y2 = xyxy[:, 0], xyxy[:, 1], xyxy[:, 2], xyxy[:, 3]
+    w, h = image_size
+    iw = np.maximum(0.0, np.minimum(x2, w) - np.maximum(x1, 0.0))
+    ih = np.maximum(0.0, np.minimum(y2, h) - np.maximum(y1, 0.0))
+    area = np.maximum((x2 - x1) * (y2 - y1), 1e-9)
+    inside = iw * ih / area
+    return np.where(inside < out_of_view_fraction, State.OUT_OF_VIEW, State.OCCLUDED).astype(
+        np.int8
+    )
+
+
+def spread_of(track: Track) -> F64:
+    """(F, 5) spread of a track: its own, else 0 where detected and NaN elsewhere."""
+    if track.spread is not None:
+        return track.spread
+    return np.where(
+        (track.sources == Source.DETECTED)[:, None], 0.0, np.full((len(track), 5), np.nan)
+    )
+
+
+def concat_tracks(
+    a: Track, b: Track, end: int, resume: int | None = None, b_last: int | None = None
+) -> Track:
+    """`a` up to frame `end` followed by `b` (b.frames[0] > end), under a's id; with
+    `resume`, `b` only up to frame `b_last` (< resume) and then `a` again from `resume`.
+    The frames between are left out, for the gap filler."""
+    keep = a.frames <= end
+    take = np.ones(len(b), bool)
+    if resume is not None:
+        keep |= a.frames >= resume
+        take = b.frames <= (b_last if b_last is not None else resume - 1)
+    frames = np.r_[a.frames[keep], b.frames[take]]
+    order = np.argsort(frames, kind="stable")
+    return Track(
+        a.id,
+        frames[order],
+        np.r_[a.layouts[keep], b.layouts[take]][order],
+        np.r_[a.scores[keep], b.scores[take]][order],
+        np.r_[a.states[keep], b.states[take]].astype(np.int8)[order],
+        np.r_[a.sources[keep], b.sources[take]].astype(np.int8)[order],
+        phone_id=(a.phone_id if resume is not None else b.phone_id) or a.phone_id,
+        spread=np.r_[spread_of(a)[keep], spread_of(b)[take]][order],
+    )
+
+
+def track_rows(track: Track, keep: NDArray[np.bool_]) -> Track:
+    """`track` with only the frames where `keep` (F,) is True."""
+    return dataclasses.replace(
+        track,
+        frames=track.frames[keep],
+        layouts=track.layouts[keep],
+        scores=track.scores[keep],
+        states=track.states[keep],
+        sources=track.sources[keep],
+        spread=None if track.spread is None else track.spread[keep],
+    )
+
+
+def without_frames(track: Track, gaps: list[tuple[int, int]]) -> Track:
+    """`track` without its frames strictly inside any (lo, hi) of `gaps`."""
+    drop = np.zeros(len(track), bool)
+    for lo, hi in gaps:
+        drop |= (track.frames > lo) & (track.frames < hi)
+    return track_rows(track, ~drop) if drop.any() else track
+
+
+@dataclass(frozen=True, eq=False)
+class GapFill:
+    """What filling the gaps of joined tracks needs.
+
+    Attributes:
+        infiller: the gap filler (`trackfuse.fill.base.Infiller`); None leaves gaps empty.
+        times: (K,) seconds of every frame of the run (frame k at times[k - 1]).
+        phone_frames: the run's `PhoneFrame | None` per frame (empty: no phone features).
+        image_size: (w, h) pixels, for the hidden states; None: every filled frame occluded.
+        out_of_view_fraction: the tracker's threshold (`TrackerConfig.out_of_view_fraction`).
+    """
+
+    infiller: Infiller | None
+    times: F64
+    phone_frames: Sequence[PhoneFrame | None] = ()
+    image_size: tuple[int, int] | None = None
+    out_of_view_fraction: float = 0.5
+
+    def fill(self, tracks: list[Track]) -> list[Track]:
+        """The missing frames of `tracks` between their first and last frame, filled in one
+        batched call (source predicted); tracks come back in order."""
+        times = self.times
+        spans = [np.arange(t.frames[0], t.frames[-1] + 1) for t in tracks]
+        pf_list = self.phone_frames
+        rows = []
+        for tr, span in zip(tracks, spans):
+            pos = tr.frames - span[0]
+            obs = tr.states == State.OBSERVED
+            lay = np.full((len(span), 5), np.nan)
+            lay[pos[obs]] = tr.layouts[obs]
+            mask = np.zeros(len(span), bool)
+            mask[pos[obs]] = True
+            phone = None
+            if pf_list:
+                phone = np.full((len(span), N_PHONE_FEATURES), np.nan)
+                if tr.phone_id:
+                    for j, f in enumerate(span):
+                        pf = pf_list[f - 1] if f - 1 < len(pf_list) else None
+                        if pf is not None and tr.phone_id in set(pf.ids.tolist()):
+                            phone[j] = pf.features()[pf.index_of(tr.phone_id)]
+            rows.append((lay, mask, times[span - 1], phone))
+        batch = InfillBatch.pack(
+            rows, self.image_size, phone_channels=N_PHONE_FEATURES if pf_list else None
+        )
+        res = self.infiller.fill(batch)  # type: ignore[union-attr]
+        filled_all = np.asarray(res.layouts, np.float64)
+        sp_all = None if res.spread is None else np.asarray(res.spread, np.float64)
+        return [
+            self._with_holes(
+                tr,
+                span,
+                filled_all[i, : len(span)],
+                None if sp_all is None else sp_all[i, : len(span)],
+            )  # fmt: skip
+            for i, (tr, span) in enumerate(zip(tracks, spans))
+        ]
+
+    def _with_holes(
+        self, track: Track, span: NDArray[np.int64], filled: F64, sp: F64 | None
+    ) -> Track:
+        """`track` plus the filled frames of `span` it lacked (source predicted)."""
+        n = len(span)
+        holes = np.ones(n, bool)
+        holes[track.frames - span[0]] = False
+        holes &= np.isfinite(filled[:, :4]).all(axis=1) & (filled[:, 2] > 0) & (filled[:, 3] > 0)
+        if not holes.any():
+            return track
+        h = np.flatnonzero(holes)
+        new_lay = filled[h].copy()
+        depth_known = np.isfinite(track.layouts[:, 4])
+        if not np.isfinite(new_lay[:, 4]).all() and depth_known.any():
+            new_lay[:, 4] = np.where(
+                np.isfinite(new_lay[:, 4]),
+                new_lay[:, 4],
+                np.interp(span[h], track.frames[depth_known], track.layouts[depth_known, 4]),
+            )
+        new_sp = sp[h] if sp is not None else np.full((len(h), 5), np.nan)
+        frames = np.r_[track.frames, span[h]]
+        order = np.argsort(frames, kind="stable")
+        states = hidden_states(new_lay, self.image_size, self.out_of_view_fraction)
+        last_score = track.scores[np.searchsorted(track.frames, span[h]) - 1]
+        return Track(
+            track.id,
+            frames[order],
+            np.r_[track.layouts, new_lay][order],
+            np.r_[track.scores, last_score][order],
+            np.r_[track.states, states].astype(np.int8)[order],
+            np.r_[track.sources, np.full(len(h), Source.PREDICTED)].astype(np.int8)[order],
+            phone_id=track.phone_id,
+            spread=np.r_[spread_of(track), new_sp][order],
+        )
+
+
+def stitch_by_phone(
+    tracks: list[Track], times: F64, max_gap_s: float
+) -> tuple[list[Track], set[int]]:
+    """Join time-disjoint tracks that carry the same phone into one id (the earlier one's).
+
+    A later track joins when it starts after the earlier one's last sighting before it (within
+    `max_gap_s` seconds), or lies wholly inside a hidden span of the earlier one (that one was
+    re-identified after it); the frames between are left out for the gap filler.
+
+    Returns:
+        (tracks, ids of the tracks that absorbed another), in the input's order.
+    """
+    by_phone: dict[str, list[Track]] = {}
+    for t in tracks:
+        if t.phone_id and (t.states == State.OBSERVED).any():
+            by_phone.setdefault(t.phone_id, []).append(t)
+    result = {t.id: t for t in tracks}
+    gone: set[int] = set()
+    joined: set[int] = set()
+    for group in by_phone.values():
+        group.sort(key=lambda t: int(t.frames[0]))
+        head = group[0]
+        for nxt in group[1:]:
+            seen = head.frames[head.states == State.OBSERVED]
+            n_seen = nxt.frames[nxt.states == State.OBSERVED]
+            start, last = int(nxt.frames[0]), int(n_seen[-1])
+            before, after = seen[seen < start], seen[seen > last]
+            if (
+                len(before) == 0
+                or len(before) + len(after) < len(seen)  # head seen during nxt
+                or times[start - 1] - times[before[-1] - 1] > max_gap_s
+                or (len(after) and times[after[0] - 1] - times[last - 1] > max_gap_s)
+            ):
+                head = nxt
+                continue
+            end = int(before[-1])
+            resume = int(after[0]) if len(after) else None
+            head = concat_tracks(head, nxt, end, resume, last)
+            result[head.id] = head
+            gone.add(nxt.id)
+            joined.add(head.id)
+    if not joined:
+        return tracks, joined
+    return [result[t.id] for t in tracks if t.id not in gone], joined
+
+
+def stitch_by_motion(
+    tracks: list[Track], times: F64, config: MotionStitchConfig
+) -> tuple[list[Track], dict[int, list[tuple[int, int]]], int]:
+    """Join fragments of one person by their motion (`motion_links`, `chains`).
+
+    Returns:
+        (tracks, joined, links): the tracks in the input's order with each chain under its
+        first track's id; joined: id -> the (last, first) observed frames of each of its
+        joins whose gap must stay empty (no phone on either side and longer than
+        `config.fill_max_gap_s`; an empty list where every gap may be filled); links: the
+        number of links made.
+    """
+    links = motion_links(tracks, times, config)
+    if not links:
+        return tracks, {}, 0
+    result: dict[int, Track] = {}
+    gone: set[int] = set()
+    joined: dict[int, list[tuple[int, int]]] = {}
+    for chain in chains(links, len(tracks)):
+        head = tracks[chain[0]]
+        gaps: list[tuple[int, int]] = []
+        for k in chain[1:]:
+            nxt = tracks[k]
+            first = observed_span(nxt)[0]
+            nxt = track_rows(nxt, nxt.frames >= first)
+            last = observed_span(head)[1]
+            if times[first - 1] - times[last - 1] > config.fill_max_gap_s and not (
+                head.phone_id or nxt.phone_id
+            ):
+                gaps.append((last, first))
+            head = concat_tracks(head, nxt, last)
+            gone.add(nxt.id)
+        result[head.id] = head
+        joined[head.id] = gaps
+    return [result.get(t.id, t) for t in tracks if t.id not in gone], joined, len(links)

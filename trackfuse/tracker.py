@@ -5,9 +5,6 @@ Per frame (`Tracker.update`), all numpy over the active tracks at once:
 
 1. Predict every active track by dt = t - t_prev (trackfuse.kalman). Lost tracks keep their
    centre velocity but not their size velocity (ByteTrack), so hidden boxes do not balloon.
-   If the identity hook has `detection_cost` and some track holds a phone, its penalties
-   (phone range against each detection) are weighted by `phone_cost_weight` and added to
-   those tracks' costs in every stage below (see `IdentityHook`).
 2. Stage 1: high-score detections (score >= high_thresh) against confirmed tracks, tracked
    and lost, on cost 1 - IoU * score (score fusion), gated at `match_thresh`.
 3. Stage 2: low-score detections (low_thresh <= score < high_thresh) against the tracks
@@ -36,8 +33,7 @@ the answer is provably the row-wise (or column-wise) minimum, i.e. whenever no t
 want the same detection. At a few boxes per frame the cost is numpy's per-call overhead
 (~0.5 us a call), so the hot path counts calls: each track's last observation (t, frame,
 score, box) is one row of `_obs`, copied from a per-frame detection table in one assignment;
-the Kalman steps skip re-checking what update() checked; frames with at most
-`_SMALL_PAIRS` track-detection pairs are associated in plain Python floats (bit-identical).
+the Kalman steps skip re-checking what update() checked.
 Median update() on a loaded 2-core CPU: ~0.05 ms at 1.4 boxes per frame, ~0.08 ms on
 MOT15 KITTI-13 / ETH-Sunnyday public detections (~3 boxes, with low scores and tentative
 tracks), ~0.16 ms at 50 boxes.
@@ -47,10 +43,9 @@ Memory: the history (a few small arrays per frame) grows with the sequence, for 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Protocol, runtime_checkable
 
@@ -60,6 +55,7 @@ from numpy.typing import NDArray
 from trackfuse import boxes as bx
 from trackfuse import kalman as kf
 from trackfuse.association.assignment import linear_assignment
+from trackfuse.config import Config, bounded
 from trackfuse.fill.base import InfillBatch, Infiller
 from trackfuse.types import Detections, PhoneFrame, Source, State, Track
 
@@ -134,113 +130,6 @@ def _iou(t_xyxy: F64, t_area: F64, d_xyxy: F64, d_area: F64) -> F64:
     return inter
 
 
-# Frames with at most this many track-detection pairs are associated in plain Python floats
-# (`_associate_small`): a few tracks and boxes cost more in numpy call overhead (~0.5 us per
-# call, ~25 calls) than in arithmetic. The result is the same to the bit (the same IEEE
-# operations in the same order; tested against the numpy path).
-_SMALL_PAIRS = 6
-_INF = math.inf
-
-
-def _assign_small(cost: list[list[float]], thresh: float) -> tuple[list[int], list[int]] | None:
-    """`_assign`'s two fast paths on a cost matrix given as lists (rows of floats, no NaN,
-    inf = forbidden): the matched (rows, cols), or None when both fast paths fail (a real
-    conflict, for the shared solver). Same answers as `_assign` (tested)."""
-    rows: list[int] = []
-    cols: list[int] = []
-    for i, row in enumerate(cost):
-        best = min(row, default=_INF)
-        if best <= thresh:
-            rows.append(i)
-            cols.append(row.index(best))  # first minimum, as argmin
-    if len(set(cols)) == len(cols):
-        return rows, cols
-    rows, cols = [], []
-    for j, col in enumerate(zip(*cost)):
-        best = min(col)
-        if best <= thresh:
-            cols.append(j)
-            rows.append(col.index(best))
-    if len(set(rows)) == len(rows):
-        return rows, cols
-    return None
-
-
-def _assign_lists(cost: list[list[float]], thresh: float) -> tuple[list[int], list[int]]:
-    """Matched (rows, cols) of `linear_assignment(cost, thresh)` for a list cost matrix."""
-    out = _assign_small(cost, thresh)
-    if out is None:
-        r, c = _assign(np.array(cost), thresh)
-        out = r.tolist(), c.tolist()
-    return out
-
-
-def _associate_small(
-    t_xyxy: F64, t_area: F64, d_xyxy: F64, d_area: F64, d_score: F64, high: NDArray[np.bool_],
-    status: NDArray[np.int8], has_tent: bool, cfg: TrackerConfig,
-) -> tuple[list[int], list[bool]]:  # fmt: skip
-    """Stages 1-3 of `Tracker.update` for a few tracks (n) and detections (D) in Python floats.
-
-    The same arithmetic as `_iou` and the numpy stages, operation by operation (so the same
-    bits; signed zeros may differ inside an IoU of 0, which gives the same cost 1.0). Returns
-    the matched detection per track (n,) (-1: none) and the used flag per detection (D,).
-    """
-    tb, ta = t_xyxy.tolist(), t_area.tolist()
-    db, da, sc, hi = d_xyxy.tolist(), d_area.tolist(), d_score.tolist(), high.tolist()
-    st = status.tolist()
-    n, n_det = len(tb), len(db)
-    iou = []
-    for (x1, y1, x2, y2), a in zip(tb, ta):
-        row = []
-        for (u1, v1, u2, v2), b in zip(db, da):
-            w = min(x2, u2) - max(x1, u1)
-            h = min(y2, v2) - max(y1, v1)
-            inter = (w if w > 0.0 else 0.0) * (h if h > 0.0 else 0.0)
-            row.append(inter / ((a + b) - inter))
-        iou.append(row)
-    fused = [[v * s for v, s in zip(row, sc)] for row in iou] if cfg.fuse_score else iou
-    matched = [-1] * n
-    used = [False] * n_det
-    # Stage 1: confirmed tracks vs high detections on 1 - IoU * score.
-    cost = [
-        [1.0 - v if h else _INF for v, h in zip(row, hi)]
-        if not (has_tent and s == _TENTATIVE)
-        else [_INF] * n_det
-        for row, s in zip(fused, st)
-    ]
-    r, c = _assign_lists(cost, cfg.match_thresh)
-    for i, j in zip(r, c):
-        matched[i] = j
-        used[j] = True
-    # Stage 2: tracked tracks still unmatched vs low detections on 1 - IoU.
-    if not all(hi) and len(r) < n:
-        rows = [s == _TRACKED and m < 0 for s, m in zip(st, matched)]
-        if any(rows):
-            cost = [
-                [_INF if h else 1.0 - v for v, h in zip(row, hi)] if ok else [_INF] * n_det
-                for row, ok in zip(iou, rows)
-            ]
-            r, c = _assign_lists(cost, cfg.low_match_thresh)
-            for i, j in zip(r, c):
-                matched[i] = j
-                used[j] = True
-    # Stage 3: tentative tracks vs the remaining high detections.
-    if has_tent:
-        free = [h and not u for h, u in zip(hi, used)]
-        if any(free):
-            cost = [
-                [1.0 - v if f else _INF for v, f in zip(row, free)]
-                if s == _TENTATIVE
-                else [_INF] * n_det
-                for row, s in zip(fused, st)
-            ]
-            r, c = _assign_lists(cost, cfg.unconfirmed_match_thresh)
-            for i, j in zip(r, c):
-                matched[i] = j
-                used[j] = True
-    return matched, used
-
-
 def _assign(cost: F64, thresh: float) -> tuple[I64, I64]:
     """Matched (rows, cols) of `linear_assignment(cost, thresh)`, with exact fast paths.
 
@@ -277,26 +166,8 @@ def _assign(cost: F64, thresh: float) -> tuple[I64, I64]:
     return m[:, 0], m[:, 1]
 
 
-def _relative_penalty(pen: F64, iou: F64, rows: NDArray[np.bool_]) -> F64:
-    """`pen` (n, D) with each selected row's least finite penalty over the detections its
-    box overlaps (IoU > 0) subtracted: the phone then chooses among a track's candidate
-    detections but does not veto its only one. Rows without such a candidate are unchanged."""
-    cand = np.where(iou > 0.0, pen, np.inf)
-    base = cand.min(axis=1)
-    base[~rows | ~np.isfinite(base)] = 0.0
-    if not base.any():
-        return pen
-    out = pen - base[:, None]
-    np.maximum(out, 0.0, out=out)
-    return out
-
-
-def _field(default: float, lo: float, hi: float, doc: str) -> float:
-    return field(default=default, metadata={"min": lo, "max": hi, "doc": doc})
-
-
 @dataclass(frozen=True, kw_only=True)
-class TrackerConfig:
+class TrackerConfig(Config):
     """Tracker settings, with bounds (checked on construction).
 
     Scores are the detector's confidences on a 0-1 scale (trackfuse's detectors give those;
@@ -347,32 +218,6 @@ class TrackerConfig:
         reid_window_s: how long after its birth a track may still be re-identified with an
             older one by the identity hook.
         reid_memory_s: how long removed tracks stay re-identification candidates.
-        phone_cost_weight: weight of the identity hook's `detection_cost` penalties (units
-            of 1 - IoU per unit penalty) added to the association cost of tracks that hold a
-            phone, in every stage. At 1 a pair with penalty >= 1 costs more than
-            every gate (all <= 1) and is gated out; smaller penalties tip close calls
-            between overlapping people. Raising it trusts the phones more than the boxes
-            (a wrong phone reading can then split a track); 0 (default) turns the term off
-            for tracked and tentative tracks. Default 0 because on the simulated campus test
-            scenes (seeds 2000000-2000008, 600 frames, camera + phones + linear) the term
-            added identity switches: 154 in all at weight 1 against 138 at 0 (camera only:
-            170); with `phone_cost_relative` and the matcher's `detection_min_hold_s` 2 s it
-            still gave 151 (weight 1) and 142 (weight 1, matcher detection_range_sigmas 6).
-            Two people walking together are often within one FTM standard deviation (~1 m)
-            in range, so a single reading says little about which box is whose.
-        phone_cost_lost_weight: the same weight for lost tracks (their re-finding in stage 1,
-            the lost-track stage); default 0 (off). Separate because a lost track's phone is older evidence
-            and a reappearing person's box (partly visible) gives a poorer range: on the
-            simulated campus test scenes with the matcher of this writing (phone IDP ~0.67)
-            the lost-track term at 1 added ID switches (86 against 67 with the cost off over
-            five scenes; 71 with this weight at 0), hence the default; with both weights 0 the
-            hook's `detection_cost` is not called.
-        phone_cost_relative: for tracked and tentative tracks, subtract from each track's
-            penalties the least one among the detections its predicted box overlaps, so the
-            phone picks between the people a track could follow (two walkers crossing) but
-            never gates out its only candidate on one off FTM reading (a lost track keeps
-            the plain penalty). Only matters with phone_cost_weight > 0 (on the campus
-            test scenes above: 151 switches with it against 152 without, weight 1).
         low_stage_phone_lost: lost tracks that hold (or last held) a phone also take part in
             stage 2, the low-score rescue that ByteTrack gives tracked tracks only: a person
             coming out from behind a wall is partly visible and detected with a low score
@@ -399,48 +244,32 @@ class TrackerConfig:
         noise: the Kalman filter's noise levels.
     """
 
-    high_thresh: float = _field(0.5, 0.0, 1.0, "stage-1 score threshold")
-    low_thresh: float = _field(0.1, 0.0, 1.0, "lowest usable score")
-    new_track_thresh: float = _field(0.8, 0.0, 1.0, "birth score")
-    match_thresh: float = _field(0.8, 0.0, 1.0, "stage-1 cost gate")
-    low_match_thresh: float = _field(0.5, 0.0, 1.0, "stage-2 cost gate")
-    unconfirmed_match_thresh: float = _field(0.7, 0.0, 1.0, "stage-3 cost gate")
+    high_thresh: float = bounded(0.5, 0.0, 1.0, "stage-1 score threshold")
+    low_thresh: float = bounded(0.1, 0.0, 1.0, "lowest usable score")
+    new_track_thresh: float = bounded(0.8, 0.0, 1.0, "birth score")
+    match_thresh: float = bounded(0.8, 0.0, 1.0, "stage-1 cost gate")
+    low_match_thresh: float = bounded(0.5, 0.0, 1.0, "stage-2 cost gate")
+    unconfirmed_match_thresh: float = bounded(0.7, 0.0, 1.0, "stage-3 cost gate")
     fuse_score: bool = True
-    min_hits: int = _field(3, 1, 100, "observations to confirm")
+    min_hits: int = bounded(3, 1, 100, "observations to confirm", integer=True)
     confirm_on_first_frame: bool = True
-    track_buffer_s: float = _field(2.0, 0.0, 3600.0, "lost-track lifetime, seconds")
-    track_buffer_phone_s: float = _field(2.0, 0.0, 3600.0, "lost-track lifetime with a phone")
-    min_box_area: float = _field(10.0, 0.0, 1e8, "smallest detection, px^2")
-    out_of_view_fraction: float = _field(0.5, 0.0, 1.0, "inside fraction below which out of view")
+    track_buffer_s: float = bounded(2.0, 0.0, 3600.0, "lost-track lifetime, seconds")
+    track_buffer_phone_s: float = bounded(2.0, 0.0, 3600.0, "lost-track lifetime with a phone")
+    min_box_area: float = bounded(10.0, 0.0, 1e8, "smallest detection, px^2")
+    out_of_view_fraction: float = bounded(0.5, 0.0, 1.0, "inside fraction below which out of view")
     lost_size_velocity: bool = False
-    depth_smoothing: float = _field(0.3, 1e-3, 1.0, "EMA weight of new depth")
+    depth_smoothing: float = bounded(0.3, 1e-3, 1.0, "EMA weight of new depth")
     observed_box: str = "filtered"
     keep_trailing_lost: bool = False
-    reid_window_s: float = _field(2.0, 0.0, 3600.0, "re-identification window after birth")
-    reid_memory_s: float = _field(600.0, 0.0, 1e9, "how long removed tracks stay candidates")
-    phone_cost_weight: float = _field(0.0, 0.0, 100.0, "weight of phone penalties in the cost")
-    phone_cost_lost_weight: float = _field(0.0, 0.0, 100.0, "phone penalty weight, lost tracks")
-    phone_cost_relative: bool = True
+    reid_window_s: float = bounded(2.0, 0.0, 3600.0, "re-identification window after birth")
+    reid_memory_s: float = bounded(600.0, 0.0, 1e9, "how long removed tracks stay candidates")
     low_stage_phone_lost: bool = True
     keep_history: bool = True
-    new_track_thresh_phone: float = _field(0.6, 0.0, 1.0, "birth score a phone vouches for")
+    new_track_thresh_phone: float = bounded(0.6, 0.0, 1.0, "birth score a phone vouches for")
     noise: kf.KalmanNoise = field(default_factory=kf.KalmanNoise)
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if "min" in f.metadata:
-                if isinstance(value, bool) or not np.isfinite(value):
-                    raise ValueError(
-                        f"TrackerConfig.{f.name} must be a finite number, got {value!r}"
-                    )
-                if not f.metadata["min"] <= value <= f.metadata["max"]:
-                    raise ValueError(
-                        f"TrackerConfig.{f.name}={value} outside [{f.metadata['min']}, "
-                        f"{f.metadata['max']}] ({f.metadata['doc']})"
-                    )
-        if int(self.min_hits) != self.min_hits:
-            raise ValueError(f"TrackerConfig.min_hits must be an integer, got {self.min_hits}")
+        super().__post_init__()  # the bounded fields
         if self.low_thresh > self.high_thresh:
             raise ValueError(
                 f"TrackerConfig.low_thresh={self.low_thresh} > high_thresh={self.high_thresh}"
@@ -597,26 +426,6 @@ class IdentityHook(Protocol):
         between the old track's last observation and the young one's birth become hidden
         frames for the gap filler. Each old id may be used once; it must have been last seen
         before the young track was born.
-
-    Optional, looked up with getattr (a hook without it is camera-only in association):
-
-    detection_cost(snapshot, det_layouts, phones): called once per update, after the Kalman
-        prediction and before the first association stage, when some active track holds a
-        phone, there are detections and `TrackerConfig.phone_cost_weight` (lost tracks:
-        `phone_cost_lost_weight`) is > 0. `snapshot`
-        holds all active tracks (tentative, tracked, lost) in the tracker's order, layouts
-        being their predictions and phone_ids the phone each holds (a lost track: the last
-        one it held); `det_layouts` (N, 5) are this frame's usable detections (after the
-        min-area / low-score filter, in order) as [cx, cy, w, h, depth] px / m (NaN depth
-        where unknown); `phones` is this frame's PhoneFrame or None. Returns a (K, N) array of
-        penalties, or None for no opinion: 0 = consistent with the track's phone, larger =
-        less consistent, in units comparable to 1 - IoU (1 = strongly inconsistent); NaN =
-        no opinion (0). Negative values count as 0, +inf forbids the pair. The tracker adds
-        `phone_cost_weight * penalty` (lost tracks: `phone_cost_lost_weight * penalty`) to
-        the cost of the rows of tracks that hold a phone, in
-        all stages (high-score matching of tracked and lost tracks, i.e. the re-finding of a
-        lost track; the low-score rescue; tentative tracks), so a track does not jump onto a
-        detection its phone contradicts when two people cross.
     """
 
     def on_frame(
@@ -819,47 +628,17 @@ class Tracker:
             np.maximum(box[:, 2:], kf.MIN_SIZE_PX, out=box[:, 2:])
             t_xyxy = box @ _CXCYWH_TO_XYXY  # predicted boxes (and the hidden tracks' final ones)
             t_area = box[:, 2] * box[:, 3]
-        n_hit = None  # matched tracks, once counted
-        # The identity hook's phone penalties (n, D), weighted, or None.
-        pen = None
-        if (
-            self.identity_hook is not None
-            and n
-            and n_det
-            and (cfg.phone_cost_weight > 0 or cfg.phone_cost_lost_weight > 0)
-        ):
-            pen = self._phone_penalty(tab[:, _OBS_BOX:], det_depth, phones)
-        small = (
-            n
-            and n_det
-            and pen is None
-            and n * n_det <= _SMALL_PAIRS
-            # the plain-float path has no phone-holder low-score stage
-            and not (cfg.low_stage_phone_lost and self._phone_of)
-        )
-        if not small:
-            matched = np.empty(n, np.int64)  # index of the matched usable detection, -1: none
-            matched.fill(-1)
-            used = np.zeros(n_det, bool)
-        if small:  # the same stages in Python floats
-            m_list, u_list = _associate_small(
-                t_xyxy, t_area, det_xyxy, det_area, det_score, high, status, has_tent, cfg
-            )
-            matched = np.array(m_list, np.int64)
-            n_hit = n - m_list.count(-1)
-            used = None  # built from u_list only if births need it
-        elif n and n_det:
+        matched = np.empty(n, np.int64)  # index of the matched usable detection, -1: none
+        matched.fill(-1)
+        used = np.zeros(n_det, bool)
+        if n and n_det:
             iou = _iou(t_xyxy, t_area, det_xyxy, det_area)  # (n, D)
-            if pen is not None and cfg.phone_cost_relative:
-                pen = _relative_penalty(pen, iou, status != _LOST)
             fused = iou * det_score if cfg.fuse_score else iou
             n_high = np.count_nonzero(high)
             all_high = n_high == n_det
             # 2. Stage 1: confirmed tracks (tracked + lost) vs high detections, cost
             #    1 - IoU * score; pairs outside the stage may not match (inf).
             cost = 1.0 - fused
-            if pen is not None:
-                cost += pen
             if has_tent:
                 cost[tentative] = np.inf
             if not all_high:
@@ -875,8 +654,6 @@ class Tracker:
                     rows |= (status == _LOST) & (matched < 0) & self._had_phone()
                 if np.count_nonzero(rows):
                     cost = 1.0 - iou
-                    if pen is not None:
-                        cost += pen
                     cost[~rows] = np.inf
                     cost[:, high] = np.inf
                     r, c = _assign(cost, cfg.low_match_thresh)
@@ -886,8 +663,6 @@ class Tracker:
             free_high = high & ~used if has_tent else None
             if has_tent and np.count_nonzero(free_high):
                 cost = 1.0 - fused
-                if pen is not None:
-                    cost += pen
                 cost[~tentative] = np.inf
                 cost[:, ~free_high] = np.inf
                 r, c = _assign(cost, cfg.unconfirmed_match_thresh)
@@ -895,11 +670,8 @@ class Tracker:
                 used[c] = True
 
         # Kalman update of all matched tracks in one call.
-        if n_hit is None:
-            hidden = matched < 0
-            n_hit = n - int(np.count_nonzero(hidden))
-        else:  # (the small path counted; the mask only matters for misses and tentatives)
-            hidden = matched < 0 if n_hit < n or has_tent else None
+        hidden = matched < 0
+        n_hit = n - int(np.count_nonzero(hidden))
         if n_hit:
             if n_hit == n:  # every track matched: no row selection
                 sel = slice(None)
@@ -972,8 +744,6 @@ class Tracker:
 
         # 6. Births from unmatched high detections.
         if n_hit < n_det:
-            if used is None:
-                used = np.array(u_list, bool)
             free = ~used
             born = np.flatnonzero(free & (det_score >= self._birth_thresh))
             if self.identity_hook is not None and self._birth_thresh > self._phone_birth_thresh:
@@ -1063,44 +833,6 @@ class Tracker:
                 f"identity hook birth_support returned shape {ok.shape}, expected ({len(cand)},)"
             )
         return np.sort(np.r_[born, cand[ok]]) if ok.any() else born
-
-    def _phone_penalty(
-        self, det_cxcywh: F64, det_depth: F64, phones: PhoneFrame | None
-    ) -> F64 | None:
-        """The identity hook's `detection_cost` for the active tracks (after prediction) and
-        the usable detections: (n, D) `phone_cost_weight * penalty` (lost tracks:
-        `phone_cost_lost_weight`) on the rows of tracks that hold a phone (NaN and negative
-        penalties 0), or None when the hook has no such method, no track holds a phone
-        (with a positive weight), or the hook has no opinion."""
-        fn = getattr(self.identity_hook, "detection_cost", None)
-        if fn is None:
-            return None
-        phone = self._phone.copy()
-        if self._phone_of:  # a lost track still "holds" the phone it had when last seen
-            for i in np.flatnonzero((phone == "") & (self._status == _LOST)).tolist():
-                phone[i] = self._phone_of.get(int(self._ids[i]), "")
-        cfg = self.config
-        weight = np.where(self._status == _LOST, cfg.phone_cost_lost_weight, cfg.phone_cost_weight)
-        holds = (phone != "") & (weight > 0)
-        if not holds.any():
-            return None
-        snap = dataclasses.replace(self.snapshot(), phone_ids=phone)
-        det_layouts = np.empty((len(det_cxcywh), 5))
-        det_layouts[:, :4] = det_cxcywh
-        det_layouts[:, 4] = det_depth
-        out = fn(snap, det_layouts, phones)
-        if out is None:
-            return None
-        pen = np.array(out, dtype=np.float64)  # a copy: the hook's array stays untouched
-        want = (len(self._ids), len(det_cxcywh))
-        if pen.shape != want:
-            raise ValueError(f"identity hook detection_cost returned {pen.shape}, expected {want}")
-        pen[np.isnan(pen) | (pen < 0.0)] = 0.0
-        pen[~holds] = 0.0
-        if not pen.any():
-            return None
-        pen *= weight[:, None]  # > 0 on the rows left, so +inf stays +inf (never NaN)
-        return pen
 
     def _keeps_phone_longer(self, t: float) -> NDArray[np.bool_]:
         """(n,) tracks past `track_buffer_s` that still hold a phone (their own now, or the

@@ -108,7 +108,7 @@ def compare(
     (OUT/results.md, results.json), the plot (OUT/comparison.png) and, with `video`, the
     annotated video of the best run by HOTA (OUT/annotated.mp4). A run whose component is
     missing (the LTrajDiff checkpoint) is reported as not run."""
-    from trackfuse.experiments.recovery import (
+    from trackfuse.compare import (
         RunConfig,
         clean_row,
         run_config,

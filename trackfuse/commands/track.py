@@ -18,28 +18,23 @@ linear (ByteTrack's interpolation), kalman (RTS smoothing) or pdr (the phone's t
 dead-reckoned on the ground plane through camera.json, trackfuse.fill.pdr; linear where no phone
 is matched), for gaps of at most --max-gap-s seconds. Filled frames are marked source=predicted in tracks.csv.
 
-Each sequence prints one line: frames, tracks, and the tracker's median time per frame
-(tracker.update only, not detection or I/O). --workers N tracks N sequences in parallel
-processes.
+Each sequence prints one line: frames, tracks, the tracker's median time per frame
+(tracker.update only, not detection or I/O) and the whole pipeline's frames per second.
+--workers N tracks N sequences in parallel processes.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
-import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    from trackfuse.run import TrackRun
 
-from trackfuse.detectors.files import base_file_detector, normalize_scores
-
-__all__ = ["TrackRun", "register", "track_sequence"]
-
-#: fillers that need no checkpoint (trackfuse.fill.classic.make_infiller)
-CLASSIC_FILLERS = ("none", "linear", "kalman", "pdr")
+__all__ = ["register", "run_track"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -117,128 +112,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run_track)
 
 
-@dataclasses.dataclass(frozen=True)
-class TrackRun:
-    """What one sequence's run produced."""
-
-    name: str
-    out_dir: Path
-    frames: int
-    tracks: int
-    tracker_ms_median: float
-    video: Path | None
-    timing: str = "tracker"  # what tracker_ms_median timed: "tracker" or "pipeline" (mean)
-
-
-def track_sequence(
-    seq_path: str | Path,
-    out_dir: str | Path,
-    *,
-    detector: str = "file",
-    depth: str = "none",
-    infill: str = "auto",
-    max_gap_s: float | None = None,
-    score_norm: str = "auto",
-    track_buffer_s: float | None = None,
-    video: bool = False,
-    progress: bool = True,
-    phones: bool = True,
-    stitch: bool = True,
-) -> TrackRun:
-    """Track one sequence folder and write out_dir/tracks.txt, tracks.csv (+ annotated.mp4).
-
-    Camera-only runs with a classic filler (none, linear, kalman) and `stitch` off take the
-    direct path here, which also times tracker.update alone. With phones (the sequence has
-    phone logs and `phones`), a learned filler (ltrajdiff or a checkpoint path) or `stitch`
-    the whole fusion pipeline runs (trackfuse.pipeline.track_sequence); its time per frame
-    is the pipeline's.
-    """
-    from tqdm import tqdm
-
-    from trackfuse.detectors.factory import make_detector
-    from trackfuse.fill.classic import make_infiller
-    from trackfuse.io.datasets import Sequence, write_tracks
-    from trackfuse.tracker import Tracker, TrackerConfig
-
-    seq = Sequence.open(seq_path)
-    info = seq.info
-    has_phones = seq.imu is not None or seq.wifi is not None
-    if infill == "auto":
-        infill = "pdr" if phones and has_phones else "linear"
-    if (phones and has_phones) or infill not in CLASSIC_FILLERS or stitch:
-        seq.close()
-        return _pipeline_run(
-            seq_path, out_dir, detector=detector, depth=depth, infill=infill,
-            max_gap_s=max_gap_s, score_norm=score_norm, track_buffer_s=track_buffer_s,
-            video=video, progress=progress, phones=phones, stitch=stitch,
-        )  # fmt: skip
-    det = normalize_scores(
-        make_detector(detector, seq, depth=None if depth == "none" else depth), score_norm, seq.path
-    )
-    is_file = base_file_detector(det) is not None
-    cfg = TrackerConfig()
-    if track_buffer_s is not None:
-        cfg = dataclasses.replace(cfg, track_buffer_s=track_buffer_s)
-    tracker = Tracker(cfg, image_size=info.image_size, frame_rate=info.frame_rate)
-    needs_image = not is_file
-    if needs_image and not seq.has_frames:
-        raise ValueError(f"{seq.path}: detector {detector!r} needs frames (img1/ or a video)")
-    times = seq.frame_times()
-    n = seq.num_frames
-    ms = np.zeros(n)
-    for k in tqdm(range(1, n + 1), desc=info.name, disable=not progress, leave=False):
-        frame = seq.read_frame(k) if needs_image else None
-        d = det.detect(frame, k)
-        t0 = time.perf_counter()
-        tracker.update(d, None, float(times[k - 1]))
-        ms[k - 1] = (time.perf_counter() - t0) * 1e3
-    gap = cfg.track_buffer_s if max_gap_s is None else max_gap_s
-    tracks = tracker.finalize(make_infiller(infill, max_gap_s=gap, camera=seq.camera))
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_tracks(out, tracks, info.image_size)
-    video_path = None
-    if video:
-        from trackfuse.draw import render_video
-
-        video_path = render_video(
-            out / "annotated.mp4",
-            tracks,
-            n,
-            info.frame_rate,
-            info.image_size,
-            seq.read_frame if seq.has_frames else None,
-        )
-    seq.close()
-    return TrackRun(info.name, out, n, len(tracks), float(np.median(ms)) if n else 0.0, video_path)
-
-
-def _pipeline_run(
-    seq_path: str | Path, out_dir: str | Path, *, track_buffer_s: float | None, **kw: object
-) -> TrackRun:
-    from trackfuse.pipeline import track_sequence as pipeline_track_sequence
-    from trackfuse.tracker import TrackerConfig
-
-    cfg = None
-    if track_buffer_s is not None:
-        cfg = dataclasses.replace(TrackerConfig(), track_buffer_s=track_buffer_s)
-    infill = str(kw.pop("infill"))
-    checkpoint = None
-    if infill not in (*CLASSIC_FILLERS, "ltrajdiff"):
-        checkpoint, infill = infill, "ltrajdiff"
-        if not Path(checkpoint).is_file():
-            raise FileNotFoundError(f"--infill {checkpoint}: no such checkpoint file")
-    res = pipeline_track_sequence(
-        seq_path, out_dir, infill=infill, checkpoint=checkpoint, tracker_config=cfg, **kw
-    )
-    ms = 1e3 * res["seconds"] / res["frames"] if res["frames"] else 0.0
-    video = Path(res["video"]) if res["video"] else None
-    return TrackRun(
-        res["name"], Path(out_dir), res["frames"], res["tracks"], ms, video, timing="pipeline"
-    )
-
-
 def _run_one(job: tuple[str, str, dict]) -> TrackRun:
+    from trackfuse.run import track_sequence
+
     seq, out, kw = job
     return track_sequence(seq, out, **kw)
 
@@ -287,8 +163,8 @@ def run_track(args: argparse.Namespace) -> int:
     for r in runs:
         extra = f", video {r.video}" if r.video else ""
         print(
-            f"{r.name}: {r.frames} frames, {r.tracks} tracks, {r.timing} "
-            f"{r.tracker_ms_median:.3f} ms/frame ({'median' if r.timing == 'tracker' else 'mean'})"
+            f"{r.name}: {r.frames} frames, {r.tracks} tracks, tracker "
+            f"{r.tracker_ms_median:.3f} ms/frame (median), pipeline {r.fps:.0f} frames/s"
             f" -> {r.out_dir}{extra}",
             file=sys.stdout,
         )

@@ -6,6 +6,7 @@ which one it holds; calls are batched (all gaps of a frame in one call).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,6 +58,48 @@ class InfillBatch:
     def shape(self) -> tuple[int, int]:
         return self.layouts.shape[0], self.layouts.shape[1]
 
+    @classmethod
+    def pack(
+        cls,
+        rows: Sequence[tuple[NDArray, NDArray, NDArray, NDArray | None]],
+        image_size: tuple[float, float] | None = None,
+        *,
+        length: int | None = None,
+        phone_channels: int | None = None,
+    ) -> InfillBatch:
+        """A batch from per-track rows of different lengths (the one place batches are built).
+
+        Args:
+            rows: per window (layouts (n, 5), mask (n,), times (n,), phone (n, C) or None);
+                n >= 1 frames, all of them valid.
+            image_size: (width, height) pixels.
+            length: T, the padded length (default: the longest row; at least that).
+            phone_channels: C; with it the batch has a phone array, NaN where a row has no
+                phone (None: no phone array).
+
+        Padding frames are invalid, unseen, NaN, and repeat the row's last time.
+        """
+        b = len(rows)
+        n_max = max((len(r[1]) for r in rows), default=0)
+        t = n_max if length is None else int(length)
+        if t < n_max:
+            raise ValueError(f"InfillBatch.pack: a row of {n_max} frames exceeds length {t}")
+        lay = np.full((b, t, 5), np.nan)
+        mask = np.zeros((b, t), bool)
+        valid = np.zeros((b, t), bool)
+        times = np.zeros((b, t))
+        phone = None if phone_channels is None else np.full((b, t, int(phone_channels)), np.nan)
+        for i, (r_lay, r_mask, r_times, r_phone) in enumerate(rows):
+            n = len(r_mask)
+            lay[i, :n] = r_lay
+            mask[i, :n] = r_mask
+            valid[i, :n] = True
+            times[i, :n] = r_times
+            times[i, n:] = r_times[n - 1]
+            if phone is not None and r_phone is not None:
+                phone[i, :n] = r_phone
+        return cls(lay, mask, times, valid, phone, image_size)
+
 
 @dataclass(frozen=True, eq=False)
 class InfillResult:
@@ -83,3 +126,12 @@ class Infiller(ABC):
     @abstractmethod
     def fill(self, batch: InfillBatch) -> InfillResult:
         """Return (B, T, 5) layouts for every valid frame of every window."""
+
+
+def neighbours(mask: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """For (B, T) masks: index of the previous and next True frame at each frame (-1 / T)."""
+    b, t = mask.shape
+    idx = np.broadcast_to(np.arange(t), (b, t))
+    prev = np.maximum.accumulate(np.where(mask, idx, -1), axis=1)
+    nxt = np.minimum.accumulate(np.where(mask, idx, t)[:, ::-1], axis=1)[:, ::-1]
+    return prev, nxt

@@ -21,21 +21,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from trackfuse import kalman as kf
-from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
-from trackfuse.io.datasets import CameraModel
+from trackfuse.config import bounded, check_bounds
+from trackfuse.fill.base import InfillBatch, Infiller, InfillResult, neighbours
 
-__all__ = ["KalmanInfiller", "LinearInfiller", "make_infiller"]
+__all__ = ["KalmanInfiller", "LinearInfiller"]
 
 F64 = NDArray[np.float64]
-
-
-def _neighbours(mask: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """For (B, T) masks: index of the previous and next True frame at each frame (-1 / T)."""
-    b, t = mask.shape
-    idx = np.broadcast_to(np.arange(t), (b, t))
-    prev = np.maximum.accumulate(np.where(mask, idx, -1), axis=1)
-    nxt = np.minimum.accumulate(np.where(mask, idx, t)[:, ::-1], axis=1)[:, ::-1]
-    return prev, nxt
 
 
 def _hidden_spans(batch: InfillBatch) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
@@ -47,7 +38,7 @@ def _hidden_spans(batch: InfillBatch) -> tuple[NDArray, NDArray, NDArray, NDArra
     """
     mask = batch.mask & batch.valid
     _, t = mask.shape
-    prev, nxt = _neighbours(mask)
+    prev, nxt = neighbours(mask)
     has_prev, has_next = prev >= 0, nxt < t
     p = np.clip(prev, 0, t - 1)
     q = np.clip(nxt, 0, t - 1)
@@ -67,7 +58,7 @@ def _interpolate_depth(batch: InfillBatch, out: F64, fill: NDArray[np.bool_]) ->
     if not seen.any():
         return
     _, t = seen.shape
-    prev, nxt = _neighbours(seen)
+    prev, nxt = neighbours(seen)
     has_prev, has_next = prev >= 0, nxt < t
     p, q = np.clip(prev, 0, t - 1), np.clip(nxt, 0, t - 1)
     d_prev = np.take_along_axis(batch.layouts[..., 4], p, axis=1)
@@ -97,12 +88,12 @@ class LinearInfiller(Infiller):
     """
 
     name: str = "linear"
-    max_gap_s: float = field(default=1.0, metadata={"min": 0.0, "max": 1e6})
+    max_gap_s: float = bounded(1.0, 0.0, 1e6)
     extrapolate: bool = False
-    max_extrapolate_s: float = field(default=1.0, metadata={"min": 0.0, "max": 1e6})
+    max_extrapolate_s: float = bounded(1.0, 0.0, 1e6)
 
     def __post_init__(self) -> None:
-        _check_bounds(self)
+        check_bounds(self)
 
     def fill(self, batch: InfillBatch) -> InfillResult:
         """Fill (B, T, 5) layouts; see the class docs. Observed frames are kept."""
@@ -177,11 +168,11 @@ class KalmanInfiller(Infiller):
     """
 
     name: str = "kalman"
-    max_gap_s: float = field(default=1.0, metadata={"min": 0.0, "max": 1e6})
+    max_gap_s: float = bounded(1.0, 0.0, 1e6)
     noise: kf.KalmanNoise = field(default_factory=kf.KalmanNoise)
 
     def __post_init__(self) -> None:
-        _check_bounds(self)
+        check_bounds(self)
 
     def fill(self, batch: InfillBatch) -> InfillResult:
         """Fill (B, T, 5) layouts and spreads; observed frames are kept."""
@@ -209,39 +200,3 @@ class KalmanInfiller(Infiller):
             spread[rows] = sp
         _interpolate_depth(batch, out, inner)
         return InfillResult(out, spread)
-
-
-def _check_bounds(obj: object) -> None:
-    for name, spec in obj.__dataclass_fields__.items():  # type: ignore[attr-defined]
-        if "min" not in spec.metadata:
-            continue
-        value = getattr(obj, name)
-        if not np.isfinite(value) or not spec.metadata["min"] <= value <= spec.metadata["max"]:
-            raise ValueError(
-                f"{type(obj).__name__}.{name}={value} outside "
-                f"[{spec.metadata['min']}, {spec.metadata['max']}]"
-            )
-
-
-def make_infiller(
-    spec: str, *, max_gap_s: float = 1.0, camera: CameraModel | None = None
-) -> Infiller | None:
-    """ "none" -> None, "linear" -> LinearInfiller, "kalman" -> KalmanInfiller, "pdr" ->
-    trackfuse.fill.pdr.PhoneBridgeInfiller (phone dead reckoning on the ground plane).
-
-    `camera` (the sequence's camera.json, with height_m and pitch_deg) is used by "pdr" only;
-    without it (or without a camera height) "pdr" fills every span linearly, like "linear"
-    with extrapolation of up to `PhoneBridgeInfiller.max_extrapolate_s`.
-    """
-    name = spec.strip().lower()
-    if name == "none":
-        return None
-    if name == "linear":
-        return LinearInfiller(max_gap_s=max_gap_s)
-    if name == "kalman":
-        return KalmanInfiller(max_gap_s=max_gap_s)
-    if name == "pdr":
-        from trackfuse.fill.pdr import PhoneBridgeInfiller
-
-        return PhoneBridgeInfiller(camera=camera, max_gap_s=max_gap_s)
-    raise ValueError(f"unknown infiller {spec!r}; expected none, linear, kalman or pdr")

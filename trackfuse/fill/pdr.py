@@ -10,7 +10,7 @@ hard they walk (gait energy: a person who stops).
 Interpolation (a hidden span with seen frames a before it and b after it):
 1. Lift the seen boxes to the ground: the foot point (cx, cy + h/2) through the camera
    (`CameraModel` with `height_m` and `pitch_deg`) gives ground positions G (level frame of
-   trackfuse.association.geometry: x right, z forward, metres; written as complex x + i z
+   trackfuse.geometry: x right, z forward, metres; written as complex x + i z
    below) and the person's metric height H and width W.
 2. Heading profile from the phone: psi(t) = integral of the yaw rate (gyr . up) over the frame
    times (trapezoid rule). Unit-speed path shape P(t) = integral of m(t) exp(i sg psi(t)) dt,
@@ -71,32 +71,27 @@ Phone channels: `InfillBatch.phone` (B, T, C) in trackfuse.channels.PHONE_CHANNE
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from trackfuse.association.imu_features import rolling_nanmean, vertical_acceleration, yaw_rate
 from trackfuse.channels import N_IMU
-from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
-from trackfuse.fill.classic import KalmanInfiller, LinearInfiller, _check_bounds, _neighbours
-from trackfuse.io.datasets import CameraModel
+from trackfuse.config import bounded, check_bounds
+from trackfuse.fill.base import InfillBatch, Infiller, InfillResult, neighbours
+from trackfuse.fill.classic import KalmanInfiller, LinearInfiller
+from trackfuse.geometry import CameraModel, foot_to_ground, ground_to_image, height_above_ground
 
-__all__ = ["PhoneBridgeInfiller", "foot_to_ground", "ground_to_image"]
+__all__ = ["PhoneBridgeInfiller"]
 
 F64 = NDArray[np.float64]
 B8 = NDArray[np.bool_]
 
 #: Camera-frame depth below which a point counts as behind the camera (metres).
-NEAR_M = 0.3
 
 # Method codes in `PhoneBridgeInfiller.last_methods`-style diagnostics (see `fill_with_methods`).
 SEEN, NONE, LINEAR, BRIDGE, EXTRAPOLATE = 0, -1, 1, 2, 3
-
-
-def _pitch(camera: CameraModel) -> float:
-    p = camera.pitch_deg
-    return 0.0 if p is None else float(np.deg2rad(p))
 
 
 def _row_nanmedian(a: F64) -> F64:
@@ -111,59 +106,6 @@ def _row_nanmedian(a: F64) -> F64:
     with np.errstate(invalid="ignore"):
         out = (s[r, lo] + s[r, hi]) / 2.0
     return np.where(n > 0, out, np.nan)
-
-
-def foot_to_ground(u: F64, v: F64, camera: CameraModel) -> tuple[F64, F64, F64]:
-    """Image points on the ground (feet) -> ground-plane positions.
-
-    Args:
-        u, v: (...) pixels.
-        camera: intrinsics plus `height_m` (required) and `pitch_deg` (None: level).
-    Returns:
-        x (...) metres right, z (...) metres forward (level frame), and the camera-frame depth
-        (...) metres of the point; NaN where the ray does not meet the ground (at or above the
-        horizon) or the camera height is unknown.
-    """
-    h = np.nan if camera.height_m is None else float(camera.height_m)
-    th = _pitch(camera)
-    rx = (np.asarray(u, np.float64) - camera.cx) / camera.fx
-    ry = (np.asarray(v, np.float64) - camera.cy) / camera.fy
-    down = np.cos(th) * ry + np.sin(th)  # level-frame vertical of the ray with z_cam = 1
-    fwd = -np.sin(th) * ry + np.cos(th)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        zc = np.where(down > 1e-6, h / down, np.nan)  # camera-frame depth of the ground point
-    return zc * rx, zc * fwd, zc
-
-
-def ground_to_image(x: F64, z: F64, above_m: F64, camera: CameraModel) -> tuple[F64, F64, F64]:
-    """Level-frame points `above_m` metres over the ground at (x, z) -> pixels and depth.
-
-    Returns:
-        u, v pixels and the camera-frame depth (metres), NaN where the point is nearer than
-        `NEAR_M` (behind the camera).
-    """
-    h = np.nan if camera.height_m is None else float(camera.height_m)
-    th = _pitch(camera)
-    y_level = h - np.asarray(above_m, np.float64)  # down from the camera
-    yc = np.cos(th) * y_level - np.sin(th) * z  # level -> camera (inverse of the pitch)
-    zc = np.sin(th) * y_level + np.cos(th) * z
-    ok = zc > NEAR_M
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = np.where(ok, camera.fx * x / zc + camera.cx, np.nan)
-        v = np.where(ok, camera.fy * yc / zc + camera.cy, np.nan)
-    return u, v, np.where(ok, zc, np.nan)
-
-
-def _height_above_ground(v_top: F64, z: F64, camera: CameraModel) -> F64:
-    """Height (metres) of the point at forward distance z whose image row is v_top."""
-    h = np.nan if camera.height_m is None else float(camera.height_m)
-    th = _pitch(camera)
-    a = (v_top - camera.cy) / camera.fy
-    # a = y_c / z_c with y_c = cos Y - sin Z, z_c = sin Y + cos Z  =>  Y = Z (sin + a cos)/(cos - a sin)
-    den = np.cos(th) - a * np.sin(th)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        y_level = np.where(den > 1e-6, z * (np.sin(th) + a * np.cos(th)) / den, np.nan)
-    return h - y_level
 
 
 def _cumtrapz(f: F64, t: F64) -> F64:
@@ -271,34 +213,34 @@ class PhoneBridgeInfiller(Infiller):
 
     name: str = "pdr"
     camera: CameraModel | None = None
-    max_gap_s: float = field(default=10.0, metadata={"min": 0.0, "max": 1e6})
-    min_gap_s: float = field(default=0.5, metadata={"min": 0.0, "max": 1e6})
+    max_gap_s: float = bounded(10.0, 0.0, 1e6)
+    min_gap_s: float = bounded(0.5, 0.0, 1e6)
     extrapolate: bool = True
-    max_extrapolate_s: float = field(default=3.0, metadata={"min": 0.0, "max": 1e6})
-    fit_baseline_s: float = field(default=2.0, metadata={"min": 0.0, "max": 600.0})
-    end_decay_s: float = field(default=0.3, metadata={"min": 0.0, "max": 1e9})
-    tail_decay_s: float = field(default=1.0, metadata={"min": 0.0, "max": 1e9})
-    min_fit_frames: int = field(default=4, metadata={"min": 2, "max": 1e6})
+    max_extrapolate_s: float = bounded(3.0, 0.0, 1e6)
+    fit_baseline_s: float = bounded(2.0, 0.0, 600.0)
+    end_decay_s: float = bounded(0.3, 0.0, 1e9)
+    tail_decay_s: float = bounded(1.0, 0.0, 1e9)
+    min_fit_frames: int = bounded(4, 2, 1e6)
     yaw_gains: tuple[float, ...] = (0.8, 1.0, 1.25)
     fit_margin: tuple[float, float] = (0.1, 0.05)
     noise_margin: tuple[float, float] = (2.0, 0.15)
-    min_turn_for_sign_rad: float = field(default=0.5, metadata={"min": 0.0, "max": 100.0})
+    min_turn_for_sign_rad: float = bounded(0.5, 0.0, 100.0)
     gait_speed: bool = True
-    gait_window_s: float = field(default=0.6, metadata={"min": 0.0, "max": 10.0})
-    stand_energy_mps2: float = field(default=0.2, metadata={"min": 0.0, "max": 100.0})
-    max_speed_mps: float = field(default=3.0, metadata={"min": 0.0, "max": 100.0})
-    max_missing_frac: float = field(default=0.3, metadata={"min": 0.0, "max": 1.0})
-    max_yaw_rate_rps: float = field(default=12.0, metadata={"min": 0.0, "max": 1e6})
-    max_median_yaw_rate_rps: float = field(default=1.0, metadata={"min": 0.0, "max": 1e6})
-    max_turn_rad: float = field(default=4.7, metadata={"min": 0.0, "max": 1e6})
-    max_range_m: float = field(default=60.0, metadata={"min": 0.0, "max": 1e6})
+    gait_window_s: float = bounded(0.6, 0.0, 10.0)
+    stand_energy_mps2: float = bounded(0.2, 0.0, 100.0)
+    max_speed_mps: float = bounded(3.0, 0.0, 100.0)
+    max_missing_frac: float = bounded(0.3, 0.0, 1.0)
+    max_yaw_rate_rps: float = bounded(12.0, 0.0, 1e6)
+    max_median_yaw_rate_rps: float = bounded(1.0, 0.0, 1e6)
+    max_turn_rad: float = bounded(4.7, 0.0, 1e6)
+    max_range_m: float = bounded(60.0, 0.0, 1e6)
     uncalibrated_yaw_sign: int = 0
     spread_mps: tuple[float, float, float] = (0.1, 0.15, 0.3)
-    person_height_m: float = field(default=1.7, metadata={"min": 0.1, "max": 3.0})
+    person_height_m: float = bounded(1.7, 0.1, 3.0)
     fallback: str = "linear"
 
     def __post_init__(self) -> None:
-        _check_bounds(self)
+        check_bounds(self)
         if self.fallback not in ("linear", "kalman"):
             raise ValueError(
                 f"PhoneBridgeInfiller.fallback must be 'linear' or 'kalman', got {self.fallback!r}"
@@ -359,7 +301,7 @@ class PhoneBridgeInfiller(Infiller):
         # 1. Ground geometry of the seen boxes: foot point, metric height and width.
         foot_v = lay[..., 1] + lay[..., 3] / 2.0
         gx, gz, _ = foot_to_ground(lay[..., 0], foot_v, cam)
-        height = _height_above_ground(lay[..., 1] - lay[..., 3] / 2.0, gz, cam)
+        height = height_above_ground(lay[..., 1] - lay[..., 3] / 2.0, gz, cam)
         _, _, zmid = ground_to_image(gx, gz, height / 2.0, cam)
         width = lay[..., 2] * zmid / cam.fx
         geo = seen & np.isfinite(gx) & np.isfinite(gz) & np.isfinite(zmid) & (height > 0)
@@ -418,7 +360,7 @@ class PhoneBridgeInfiller(Infiller):
     ) -> None:
         seen, tt = st["seen"], batch.times
         b, t = seen.shape
-        prev, nxt = _neighbours(seen)
+        prev, nxt = neighbours(seen)
         hidden = batch.valid & ~seen
         inner = hidden & (prev >= 0) & (nxt < t)
         if not inner.any():
@@ -751,7 +693,7 @@ def _seconds_from_seen(times: F64, seen: B8) -> F64:
     two seen frames a, b (the bridge's spread profile), |t - t_end| past the ends, 0 where
     there is no seen frame."""
     _, t = seen.shape
-    prev, nxt = _neighbours(seen)
+    prev, nxt = neighbours(seen)
     has_p, has_n = prev >= 0, nxt < t
     tp = np.take_along_axis(times, np.clip(prev, 0, t - 1), axis=1)
     tn = np.take_along_axis(times, np.clip(nxt, 0, t - 1), axis=1)

@@ -55,6 +55,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from trackfuse import boxes as bx
+from trackfuse.geometry import CameraModel
 from trackfuse.io.atomic import atomic_path, atomic_write_text, format_numbers
 from trackfuse.io.phones import (
     ImuTable,
@@ -77,7 +78,6 @@ from trackfuse.io.video import (
 from trackfuse.types import Detections, Source, State, Track
 
 __all__ = [
-    "CameraModel",
     "DepthTable",
     "DetectionTable",
     "GroundTruth",
@@ -397,51 +397,6 @@ def read_seqinfo(path: str | Path) -> SeqInfo:
 def write_seqinfo(path: str | Path, info: SeqInfo) -> Path:
     """Write seqinfo.ini atomically (MOTChallenge key spelling)."""
     return atomic_write_text(path, info.to_ini())
-
-
-@dataclass(frozen=True)
-class CameraModel:
-    """Pinhole camera: focal lengths and principal point in pixels; optionally the camera's
-    height above the ground plane (metres) and its downward pitch (degrees)."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    height_m: float | None = None
-    pitch_deg: float | None = None
-
-    def __post_init__(self) -> None:
-        for f in ("fx", "fy", "cx", "cy", "height_m", "pitch_deg"):
-            v = getattr(self, f)
-            if v is None and f in ("height_m", "pitch_deg"):
-                continue
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"CameraModel.{f} must be a finite number, got {v!r}")
-            object.__setattr__(self, f, float(v))
-        if self.fx <= 0 or self.fy <= 0:
-            raise ValueError(
-                f"CameraModel focal lengths must be positive, got fx={self.fx}, fy={self.fy}"
-            )
-
-    @classmethod
-    def default(cls, width: int, height: int) -> CameraModel:
-        """A guess for an unknown camera: fx = fy = width (about 53 degrees horizontal field of
-        view), principal point at the image centre, no height or pitch."""
-        return cls(float(width), float(width), width / 2.0, height / 2.0)
-
-    @property
-    def matrix(self) -> F64:
-        """(3, 3) intrinsic matrix K."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    def to_dict(self) -> dict[str, float]:
-        d = {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy}
-        if self.height_m is not None:
-            d["height_m"] = self.height_m
-        if self.pitch_deg is not None:
-            d["pitch_deg"] = self.pitch_deg
-        return d
 
 
 def read_camera(path: str | Path) -> CameraModel:

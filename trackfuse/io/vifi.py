@@ -49,8 +49,8 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from trackfuse.geometry import CameraModel
 from trackfuse.io.datasets import (
-    CameraModel,
     DepthTable,
     GroundTruth,
     ImuTable,

@@ -23,7 +23,7 @@ NEAR_PLANE_M = 0.3
 
 
 @dataclass(frozen=True, eq=False)
-class PinholeCamera:
+class CameraModel:
     """Intrinsics plus one pose per frame.
 
     Attributes:
@@ -50,16 +50,16 @@ class PinholeCamera:
         yaw = np.broadcast_to(np.asarray(self.yaw, dtype=np.float64), (f,)).copy()
         pitch = np.broadcast_to(np.asarray(self.pitch, dtype=np.float64), (f,)).copy()
         if f == 0:
-            raise ValueError("PinholeCamera.position must hold at least one pose")
+            raise ValueError("CameraModel.position must hold at least one pose")
         if min(self.fx, self.fy) <= 0 or self.width <= 0 or self.height <= 0:
             raise ValueError(
-                f"PinholeCamera needs positive fx, fy, width, height; got fx={self.fx}, "
+                f"CameraModel needs positive fx, fy, width, height; got fx={self.fx}, "
                 f"fy={self.fy}, size={self.width}x{self.height}"
             )
         if not (np.isfinite(pos).all() and np.isfinite(yaw).all() and np.isfinite(pitch).all()):
-            raise ValueError("PinholeCamera pose arrays must be finite")
+            raise ValueError("CameraModel pose arrays must be finite")
         if (pos[:, 2] <= 0).any():
-            raise ValueError("PinholeCamera.position z (height above ground) must be positive")
+            raise ValueError("CameraModel.position z (height above ground) must be positive")
         object.__setattr__(self, "position", pos)
         object.__setattr__(self, "yaw", yaw)
         object.__setattr__(self, "pitch", pitch)
@@ -78,7 +78,7 @@ class PinholeCamera:
         yaw: float,
         pitch: float,
         n_frames: int,
-    ) -> PinholeCamera:
+    ) -> CameraModel:
         """A camera that holds one pose for `n_frames` frames."""
         pos = np.tile(np.asarray(position, dtype=np.float64).reshape(1, 3), (n_frames, 1))
         return cls(

@@ -18,37 +18,34 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from trackfuse.sim.camera import PinholeCamera
+from trackfuse.config import Config, bounded
+from trackfuse.sim.camera import CameraModel
 from trackfuse.sim.visibility import GroundTruthFrames, cylinder_boxes
 
 F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True, kw_only=True)
-class DetectorConfig:
-    """Detector model parameters (bounds in field metadata)."""
+class DetectorConfig(Config):
+    """Detector model parameters (see the module docstring; bounds in field metadata)."""
 
-    p_max: float = field(default=0.97, metadata={"bounds": (0.0, 1.0)})
-    vis_lo: float = field(default=0.1, metadata={"bounds": (0.0, 1.0)})
-    vis_hi: float = field(default=0.6, metadata={"bounds": (0.0, 1.0)})
-    min_height_px: float = field(default=12.0, metadata={"bounds": (0.0, 500.0)})
-    jitter_center: float = field(default=0.04, metadata={"bounds": (0.0, 1.0)})
-    jitter_size: float = field(default=0.05, metadata={"bounds": (0.0, 1.0)})
-    score_concentration: float = field(default=12.0, metadata={"bounds": (1.0, 1000.0)})
-    fp_per_frame: float = field(default=0.3, metadata={"bounds": (0.0, 50.0)})
-    depth_rel_noise: float = field(default=0.08, metadata={"bounds": (0.0, 2.0)})
+    p_max: float = bounded(0.97, 0.0, 1.0, "detection probability of a visible, large person")
+    vis_lo: float = bounded(0.1, 0.0, 1.0, "visibility at or below which nobody is detected")
+    vis_hi: float = bounded(0.6, 0.0, 1.0, "visibility from which occlusion stops lowering p")
+    min_height_px: float = bounded(12.0, 0.0, 500.0, "shortest detectable box, pixels")
+    jitter_center: float = bounded(0.04, 0.0, 1.0, "std of the box centre noise, fraction of (w, h)")
+    jitter_size: float = bounded(0.05, 0.0, 1.0, "std of the box log-size noise")
+    score_concentration: float = bounded(12.0, 1.0, 1000.0, "Beta concentration of scores")
+    fp_per_frame: float = bounded(0.3, 0.0, 50.0, "mean false positives per frame")
+    depth_rel_noise: float = bounded(0.08, 0.0, 2.0, "std of the log depth-estimate noise")
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            lo, hi = f.metadata["bounds"]
-            v = getattr(self, f.name)
-            if not (np.isfinite(v) and lo <= v <= hi):
-                raise ValueError(f"DetectorConfig.{f.name} = {v} outside [{lo}, {hi}]")
+        super().__post_init__()  # the bounded fields
         if self.vis_hi <= self.vis_lo:
             raise ValueError(
                 f"DetectorConfig needs vis_hi > vis_lo, got {self.vis_hi} <= {self.vis_lo}"
@@ -76,7 +73,7 @@ def detection_probability(visibility: F64, height_px: F64, config: DetectorConfi
 
 
 def simulate_detections(
-    gt: GroundTruthFrames, camera: PinholeCamera, rng: np.random.Generator, config: DetectorConfig
+    gt: GroundTruthFrames, camera: CameraModel, rng: np.random.Generator, config: DetectorConfig
 ) -> SimDetections:
     """Detect the in-view people of every frame and add false positives (vectorised)."""
     fi, ni = np.nonzero(gt.in_view)

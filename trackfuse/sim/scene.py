@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from trackfuse.config import Config, bounded
 from trackfuse.io import datasets as ds
 from trackfuse.io.atomic import atomic_write_text
 from trackfuse.sim.detections import DetectorConfig, SimDetections, simulate_detections
@@ -51,14 +52,19 @@ SIM_VERSION = 1
 
 
 @dataclass(frozen=True, kw_only=True)
-class SimConfig:
+class SimConfig(Config):
     """Scene-level settings: frame rate (Hz), image size (pixels), detector and sensor models."""
 
-    frame_rate: float = 10.0
-    width: int = 1280
-    height: int = 720
+    frame_rate: float = bounded(10.0, 0.0, 1e6, "frames per second, > 0")
+    width: int = bounded(1280, 16, 1_000_000, "image width, pixels", integer=True)
+    height: int = bounded(720, 16, 1_000_000, "image height, pixels", integer=True)
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     sensors: SensorConfig = field(default_factory=SensorConfig)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()  # the bounded fields
+        if not self.frame_rate > 0:
+            raise ValueError(f"SimConfig.frame_rate={self.frame_rate} must be > 0")
 
 
 @dataclass(eq=False)

@@ -50,7 +50,7 @@ correction in trackfuse.io.phones' convention (camera time = file t + clock_offs
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -58,68 +58,59 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
 from trackfuse.channels import N_IMU
+from trackfuse.config import Config, bounded
 
 F64 = NDArray[np.float64]
 GRAVITY_MPS2 = 9.81
 HOLDINGS: tuple[str, ...] = ("hand", "pocket", "bag")
 
 
-def _bounded(lo: float, hi: float) -> dict[str, tuple[float, float]]:
-    return {"bounds": (lo, hi)}
-
-
 @dataclass(frozen=True, kw_only=True)
-class SensorConfig:
-    """Phone sensor model parameters (units in the names; bounds in field metadata)."""
+class SensorConfig(Config):
+    """Phone sensor model parameters (units in the names; bounds checked on construction)."""
 
-    imu_rate_hz: float = field(default=50.0, metadata=_bounded(5.0, 500.0))
-    smooth_s: float = field(default=0.2, metadata=_bounded(0.0, 5.0))
-    walk_speed_mps: float = field(default=0.25, metadata=_bounded(0.0, 2.0))
+    imu_rate_hz: float = bounded(50.0, 5.0, 500.0)
+    smooth_s: float = bounded(0.2, 0.0, 5.0)
+    walk_speed_mps: float = bounded(0.25, 0.0, 2.0)
     step_freq_hz: tuple[float, float] = (1.8, 2.0)
-    gait_vertical_mps2: float = field(default=2.0, metadata=_bounded(0.0, 20.0))
-    gait_forward_mps2: float = field(default=1.0, metadata=_bounded(0.0, 20.0))
-    gait_lateral_mps2: float = field(default=0.5, metadata=_bounded(0.0, 20.0))
-    sway_deg: float = field(default=3.0, metadata=_bounded(0.0, 45.0))
+    gait_vertical_mps2: float = bounded(2.0, 0.0, 20.0)
+    gait_forward_mps2: float = bounded(1.0, 0.0, 20.0)
+    gait_lateral_mps2: float = bounded(0.5, 0.0, 20.0)
+    sway_deg: float = bounded(3.0, 0.0, 45.0)
     holding_probs: tuple[float, float, float] = (0.5, 0.3, 0.2)  # hand, pocket, bag
-    acc_noise_mps2: float = field(default=0.06, metadata=_bounded(0.0, 5.0))
-    acc_bias_mps2: float = field(default=0.05, metadata=_bounded(0.0, 5.0))
-    gyr_noise_rps: float = field(default=0.008, metadata=_bounded(0.0, 1.0))
-    gyr_bias_rps: float = field(default=0.005, metadata=_bounded(0.0, 1.0))
-    mag_noise_ut: float = field(default=0.4, metadata=_bounded(0.0, 50.0))
-    mag_bias_ut: float = field(default=4.0, metadata=_bounded(0.0, 100.0))
-    grav_noise_mps2: float = field(default=0.02, metadata=_bounded(0.0, 5.0))
-    heading_error_deg: float = field(default=3.0, metadata=_bounded(0.0, 90.0))
+    acc_noise_mps2: float = bounded(0.06, 0.0, 5.0)
+    acc_bias_mps2: float = bounded(0.05, 0.0, 5.0)
+    gyr_noise_rps: float = bounded(0.008, 0.0, 1.0)
+    gyr_bias_rps: float = bounded(0.005, 0.0, 1.0)
+    mag_noise_ut: float = bounded(0.4, 0.0, 50.0)
+    mag_bias_ut: float = bounded(4.0, 0.0, 100.0)
+    grav_noise_mps2: float = bounded(0.02, 0.0, 5.0)
+    heading_error_deg: float = bounded(3.0, 0.0, 90.0)
     earth_field_ut: tuple[float, float, float] = (0.0, 22.0, -40.0)
     # the phones' (magnetic) north: world +y turned by this angle about up; magnetometer and
     # orientation quaternion are relative to it, every other channel is unchanged
-    north_offset_deg: float = field(default=0.0, metadata=_bounded(-360.0, 360.0))
-    phone_height_m: float = field(default=1.1, metadata=_bounded(0.0, 3.0))
-    receiver_height_m: float = field(default=1.5, metadata=_bounded(0.0, 50.0))
-    ftm_rate_hz: float = field(default=3.0, metadata=_bounded(0.1, 100.0))
-    ftm_sigma_m: float = field(default=1.0, metadata=_bounded(0.0, 20.0))
-    ftm_burst_size: int = field(default=8, metadata=_bounded(2, 64))
-    ftm_nlos_prob: float = field(default=0.05, metadata=_bounded(0.0, 1.0))
-    ftm_nlos_prob_blocked: float = field(default=0.5, metadata=_bounded(0.0, 1.0))
-    ftm_nlos_bias_m: float = field(default=2.5, metadata=_bounded(0.0, 50.0))
-    ftm_dropout_prob: float = field(default=0.05, metadata=_bounded(0.0, 1.0))
-    ftm_outage_prob: float = field(default=0.01, metadata=_bounded(0.0, 1.0))
-    ftm_outage_s: float = field(default=2.0, metadata=_bounded(0.0, 600.0))
-    rssi_at_1m_dbm: float = field(default=-40.0, metadata=_bounded(-120.0, 0.0))
-    rssi_path_loss_exp: float = field(default=2.5, metadata=_bounded(1.0, 6.0))
-    rssi_shadowing_db: float = field(default=4.0, metadata=_bounded(0.0, 30.0))
-    rssi_shadow_corr_s: float = field(default=3.0, metadata=_bounded(0.01, 600.0))
-    rssi_nlos_loss_db: float = field(default=6.0, metadata=_bounded(0.0, 60.0))
-    clock_offset_max_s: float = field(default=0.1, metadata=_bounded(0.0, 5.0))
-    timestamp_jitter_s: float = field(default=0.002, metadata=_bounded(0.0, 0.5))
+    north_offset_deg: float = bounded(0.0, -360.0, 360.0)
+    phone_height_m: float = bounded(1.1, 0.0, 3.0)
+    receiver_height_m: float = bounded(1.5, 0.0, 50.0)
+    ftm_rate_hz: float = bounded(3.0, 0.1, 100.0)
+    ftm_sigma_m: float = bounded(1.0, 0.0, 20.0)
+    ftm_burst_size: int = bounded(8, 2, 64, integer=True)
+    ftm_nlos_prob: float = bounded(0.05, 0.0, 1.0)
+    ftm_nlos_prob_blocked: float = bounded(0.5, 0.0, 1.0)
+    ftm_nlos_bias_m: float = bounded(2.5, 0.0, 50.0)
+    ftm_dropout_prob: float = bounded(0.05, 0.0, 1.0)
+    ftm_outage_prob: float = bounded(0.01, 0.0, 1.0)
+    ftm_outage_s: float = bounded(2.0, 0.0, 600.0)
+    rssi_at_1m_dbm: float = bounded(-40.0, -120.0, 0.0)
+    rssi_path_loss_exp: float = bounded(2.5, 1.0, 6.0)
+    rssi_shadowing_db: float = bounded(4.0, 0.0, 30.0)
+    rssi_shadow_corr_s: float = bounded(3.0, 0.01, 600.0)
+    rssi_nlos_loss_db: float = bounded(6.0, 0.0, 60.0)
+    clock_offset_max_s: float = bounded(0.1, 0.0, 5.0)
+    timestamp_jitter_s: float = bounded(0.002, 0.0, 0.5)
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            bounds = f.metadata.get("bounds")
-            if bounds is None:
-                continue
-            v = getattr(self, f.name)
-            if not (np.isfinite(v) and bounds[0] <= v <= bounds[1]):
-                raise ValueError(f"SensorConfig.{f.name} = {v} outside [{bounds[0]}, {bounds[1]}]")
+        super().__post_init__()  # the bounded fields
         lo, hi = self.step_freq_hz
         if not 0.3 <= lo <= hi <= 4.0:
             raise ValueError(

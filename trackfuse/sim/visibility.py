@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from trackfuse.sim.camera import NEAR_PLANE_M, PinholeCamera
+from trackfuse.sim.camera import NEAR_PLANE_M, CameraModel
 from trackfuse.sim.world import Occluders, World
 
 F64 = NDArray[np.float64]
@@ -53,7 +53,7 @@ class GroundTruthFrames:
 
 
 def cylinder_boxes(
-    camera: PinholeCamera,
+    camera: CameraModel,
     xy: F64,
     radius: F64,
     height: F64,
@@ -162,7 +162,7 @@ def _ray_cylinder_entry(origin: F64, dirs: F64, xy: F64, radius: F64, height: F6
 
 
 def _occluder_boxes(
-    camera: PinholeCamera, occ: Occluders, frames: NDArray[np.int64]
+    camera: CameraModel, occ: Occluders, frames: NDArray[np.int64]
 ) -> tuple[F64, F64]:
     """Projected bounding boxes (F, K, 4) of occluders and their nearest depth (F, K).
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from trackfuse.sim.camera import PinholeCamera
+from trackfuse.sim.camera import CameraModel
 
 F64 = NDArray[np.float64]
 
@@ -174,7 +174,7 @@ class World:
     seed: int
     frame_rate: float
     n_frames: int
-    camera: PinholeCamera
+    camera: CameraModel
     occluders: Occluders
     people: People
     n_phones: int  # how many people carry a phone (the scene picks who)
@@ -460,7 +460,7 @@ def _campus(
     duration: float,
 ) -> World:
     fx, fy, cx, cy = _intrinsics(width, height, rng.uniform(70, 80))
-    cam = PinholeCamera.static(
+    cam = CameraModel.static(
         fx=fx, fy=fy, cx=cx, cy=cy, width=width, height=height,
         position=[0.0, 0.0, rng.uniform(3.2, 4.0)], yaw=np.pi / 2,
         pitch=np.radians(rng.uniform(14, 20)), n_frames=n_frames,
@@ -508,7 +508,7 @@ def _street(
     x = np.concatenate([[0.0], np.cumsum(speed[:-1] / frame_rate)])
     lane_y = -1.6
     pos = np.stack([x, np.full(n_frames, lane_y), np.full(n_frames, rng.uniform(2.3, 2.7))], -1)
-    cam = PinholeCamera(fx, fy, cx, cy, width, height, pos, np.zeros(n_frames),
+    cam = CameraModel(fx, fy, cx, cy, width, height, pos, np.zeros(n_frames),
                         np.full(n_frames, np.radians(rng.uniform(3, 6))))  # fmt: skip
     road_half, walk_lo, walk_hi = 4.0, 5.0, 8.0
     x_end = float(x[-1]) + 45.0
@@ -554,7 +554,7 @@ def _crowd(
     duration: float,
 ) -> World:
     fx, fy, cx, cy = _intrinsics(width, height, rng.uniform(65, 75))
-    cam = PinholeCamera.static(
+    cam = CameraModel.static(
         fx=fx, fy=fy, cx=cx, cy=cy, width=width, height=height,
         position=[0.0, 0.0, rng.uniform(5.5, 7.0)], yaw=np.pi / 2,
         pitch=np.radians(rng.uniform(30, 38)), n_frames=n_frames,
@@ -601,7 +601,7 @@ def static_world(
     """
     xy = np.asarray(people_xy, dtype=np.float64).reshape(-1, 2)
     n = len(xy)
-    cam = PinholeCamera.static(
+    cam = CameraModel.static(
         fx=focal_px, fy=focal_px, cx=width / 2.0, cy=height / 2.0, width=width, height=height,
         position=[0.0, 0.0, camera_height_m], yaw=np.pi / 2, pitch=np.radians(pitch_deg),
         n_frames=n_frames,

@@ -7,9 +7,9 @@ import warnings
 import numpy as np
 import pytest
 
-import trackfuse.association.geometry as geo
-from trackfuse.association.geometry import (
-    PinholeCamera,
+import trackfuse.geometry as geo
+from trackfuse.geometry import (
+    CameraModel,
     centre_depth,
     ground_depth,
     ground_motion,
@@ -18,10 +18,10 @@ from trackfuse.association.geometry import (
     track_range,
 )
 
-CAM = PinholeCamera(fx=900.0, fy=950.0, cx=630.0, cy=350.0, height_m=4.0, pitch_deg=12.0)
+CAM = CameraModel(fx=900.0, fy=950.0, cx=630.0, cy=350.0, height_m=4.0, pitch_deg=12.0)
 
 
-def _project(points_level: np.ndarray, cam: PinholeCamera) -> tuple[np.ndarray, np.ndarray]:
+def _project(points_level: np.ndarray, cam: CameraModel) -> tuple[np.ndarray, np.ndarray]:
     """Level-frame points (..., 3) (x right, y down, z forward) -> pixels (..., 2), depth (...)."""
     th = np.deg2rad(cam.pitch_deg)
     x, y, z = np.moveaxis(points_level, -1, 0)
@@ -59,7 +59,7 @@ def test_missing_depth_falls_back_to_the_ground_plane():
     assert ground_depth(lay, CAM) == pytest.approx(z_f, rel=1e-9)
     assert centre_depth(lay, CAM) == pytest.approx(z_f, rel=1e-9)
     assert np.isfinite(track_range(lay, CAM))
-    flat = PinholeCamera(fx=900.0, fy=950.0, cx=630.0, cy=350.0)  # no height: unknown
+    flat = CameraModel(fx=900.0, fy=950.0, cx=630.0, cy=350.0)  # no height: unknown
     assert np.isnan(track_range(lay, flat))
     # above the horizon the ray never meets the ground
     assert np.isnan(ground_depth(np.array([630.0, -2000.0, 10.0, 10.0, np.nan]), CAM))
@@ -88,13 +88,13 @@ def test_bad_cameras_are_rejected():
     with pytest.raises(TypeError, match="fx"):
         resolve_camera(NoFocal(), (640, 480))  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="fx"):
-        PinholeCamera(fx=0.0, fy=1.0, cx=0.0, cy=0.0)
+        CameraModel(fx=0.0, fy=1.0, cx=0.0, cy=0.0)
     with pytest.raises(ValueError):
-        PinholeCamera.default(0, 480)
+        CameraModel.default(0, 480)
 
 
 def test_accepts_datasets_camera_model():
-    from trackfuse.io.datasets import CameraModel
+    from trackfuse.geometry import CameraModel
 
     cam = CameraModel(900.0, 950.0, 630.0, 350.0, 4.0, 12.0)
     lay = np.array([[700.0, 400.0, 50.0, 120.0, 9.0]])
@@ -124,7 +124,7 @@ def test_range_from_a_receiver_below_the_camera():
     got = track_range(layouts, CAM, receiver_height_m=1.5)
     np.testing.assert_allclose(got, np.linalg.norm(pts - receiver, axis=1), rtol=1e-12)
     # unknown camera height: the receiver is taken to be at the camera
-    flat = PinholeCamera(fx=900.0, fy=950.0, cx=630.0, cy=350.0)
+    flat = CameraModel(fx=900.0, fy=950.0, cx=630.0, cy=350.0)
     np.testing.assert_allclose(
         track_range(layouts, flat, receiver_height_m=1.5), track_range(layouts, flat)
     )

@@ -1,5 +1,6 @@
-"""Camera geometry for phone matching: a track's range from the camera and its ground-plane
-position, from layouts [cx, cy, w, h, depth] and a pinhole camera.
+"""Camera and ground-plane geometry: the one home of the pinhole model (`CameraModel`, camera.json)
+and of every ray through it: box ranges from the camera and ground positions for phone
+matching, foot points to the ground and back for phone dead reckoning. Layouts are [cx, cy, w, h, depth].
 
 Conventions
 - Camera frame: x right, y down, z forward along the optical axis (OpenCV). Pixel (u, v)
@@ -15,15 +16,63 @@ Conventions
 
 from __future__ import annotations
 
+import math
 import warnings
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from trackfuse.io.datasets import CameraModel
-
 F64 = NDArray[np.float64]
+
+#: nearest forward distance (metres) of a point that projects into the image
+NEAR_M = 0.3
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """Pinhole camera: focal lengths and principal point in pixels; optionally the camera's
+    height above the ground plane (metres) and its downward pitch (degrees)."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    height_m: float | None = None
+    pitch_deg: float | None = None
+
+    def __post_init__(self) -> None:
+        for f in ("fx", "fy", "cx", "cy", "height_m", "pitch_deg"):
+            v = getattr(self, f)
+            if v is None and f in ("height_m", "pitch_deg"):
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"CameraModel.{f} must be a finite number, got {v!r}")
+            object.__setattr__(self, f, float(v))
+        if self.fx <= 0 or self.fy <= 0:
+            raise ValueError(
+                f"CameraModel focal lengths must be positive, got fx={self.fx}, fy={self.fy}"
+            )
+
+    @classmethod
+    def default(cls, width: int, height: int) -> CameraModel:
+        """A guess for an unknown camera: fx = fy = width (about 53 degrees horizontal field of
+        view), principal point at the image centre, no height or pitch."""
+        return cls(float(width), float(width), width / 2.0, height / 2.0)
+
+    @property
+    def matrix(self) -> F64:
+        """(3, 3) intrinsic matrix K."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def to_dict(self) -> dict[str, float]:
+        d = {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy}
+        if self.height_m is not None:
+            d["height_m"] = self.height_m
+        if self.pitch_deg is not None:
+            d["pitch_deg"] = self.pitch_deg
+        return d
 
 
 @runtime_checkable
@@ -40,9 +89,6 @@ class CameraLike(Protocol):
     cy: float
 
 
-#: The camera model is trackfuse.io.datasets.CameraModel (camera.json); this name is kept for
-#: callers of the association API. `PinholeCamera.default(w, h)`: fx = fy = w, centred.
-PinholeCamera = CameraModel
 
 
 _warned_default = False
@@ -71,7 +117,7 @@ def resolve_camera(camera: CameraLike | None, image_size: tuple[float, float]) -
             stacklevel=2,
         )
         _warned_default = True
-    return PinholeCamera.default(*image_size)
+    return CameraModel.default(*image_size)
 
 
 def _check_layouts(layouts: ArrayLike) -> F64:
@@ -235,3 +281,56 @@ def ground_motion(
     heading = np.arctan2(vel[..., 1], vel[..., 0])
     heading[~has] = np.nan
     return speed, heading
+
+
+def foot_to_ground(u: F64, v: F64, camera: CameraModel) -> tuple[F64, F64, F64]:
+    """Image points on the ground (feet) -> ground-plane positions.
+
+    Args:
+        u, v: (...) pixels.
+        camera: intrinsics plus `height_m` (required) and `pitch_deg` (None: level).
+    Returns:
+        x (...) metres right, z (...) metres forward (level frame), and the camera-frame depth
+        (...) metres of the point; NaN where the ray does not meet the ground (at or above the
+        horizon) or the camera height is unknown.
+    """
+    h = _height(camera)
+    th = _pitch_rad(camera)
+    rx = (np.asarray(u, np.float64) - camera.cx) / camera.fx
+    ry = (np.asarray(v, np.float64) - camera.cy) / camera.fy
+    down = np.cos(th) * ry + np.sin(th)  # level-frame vertical of the ray with z_cam = 1
+    fwd = -np.sin(th) * ry + np.cos(th)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        zc = np.where(down > 1e-6, h / down, np.nan)  # camera-frame depth of the ground point
+    return zc * rx, zc * fwd, zc
+
+
+def ground_to_image(x: F64, z: F64, above_m: F64, camera: CameraModel) -> tuple[F64, F64, F64]:
+    """Level-frame points `above_m` metres over the ground at (x, z) -> pixels and depth.
+
+    Returns:
+        u, v pixels and the camera-frame depth (metres), NaN where the point is nearer than
+        `NEAR_M` (behind the camera).
+    """
+    h = _height(camera)
+    th = _pitch_rad(camera)
+    y_level = h - np.asarray(above_m, np.float64)  # down from the camera
+    yc = np.cos(th) * y_level - np.sin(th) * z  # level -> camera (inverse of the pitch)
+    zc = np.sin(th) * y_level + np.cos(th) * z
+    ok = zc > NEAR_M
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(ok, camera.fx * x / zc + camera.cx, np.nan)
+        v = np.where(ok, camera.fy * yc / zc + camera.cy, np.nan)
+    return u, v, np.where(ok, zc, np.nan)
+
+
+def height_above_ground(v_top: F64, z: F64, camera: CameraModel) -> F64:
+    """Height (metres) of the point at forward distance z whose image row is v_top."""
+    h = _height(camera)
+    th = _pitch_rad(camera)
+    a = (v_top - camera.cy) / camera.fy
+    # a = y_c / z_c with y_c = cos Y - sin Z, z_c = sin Y + cos Z  =>  Y = Z (sin + a cos)/(cos - a sin)
+    den = np.cos(th) - a * np.sin(th)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        y_level = np.where(den > 1e-6, z * (np.sin(th) + a * np.cos(th)) / den, np.nan)
+    return h - y_level

@@ -1,6 +1,6 @@
 """Train the shipped default checkpoint, predictor/weights/ltrajdiff.pt, with one command:
 
-    python -m trackfuse.predictor.make_default [--corpus runs/corpus] [--minutes 25]
+    python -m trackfuse.experiments.make_default [--corpus runs/corpus] [--minutes 25]
 
 It simulates the training and validation corpus with trackfuse.sim (if not there yet; scenes
 already written are kept), trains LTrajDiff with `DEFAULT_OVERRIDES` on `--threads` threads
@@ -40,7 +40,7 @@ DEFAULT_OVERRIDES: dict = {"prediction_type": "sample", "residual": True,
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m trackfuse.predictor.make_default", description=__doc__.splitlines()[0]
+        prog="python -m trackfuse.experiments.make_default", description=__doc__.splitlines()[0]
     )
     p.add_argument(
         "--corpus", default="runs/corpus", help="where the simulated corpus is (or is written)"
@@ -95,9 +95,11 @@ def main(argv: list[str] | None = None) -> int:
     for ref in ("linear", "pdr"):
         metrics[f"val_{ref}_hidden_frames"] = evaluate(REFERENCE[ref](), val_w, masks)
     card = {
-        "command": "python -m trackfuse.predictor.make_default "
+        "command": "python -m trackfuse.experiments.make_default "
         + " ".join(argv if argv is not None else sys.argv[1:]),
         "model": "ltrajdiff",
+        "license": "Apache-2.0",
+        "license_note": "made by the trackfuse project with its own code (trackfuse.experiments.make_default) on its own simulator's corpus (trackfuse.sim); no third-party data or weights; see LICENSE beside this file",
         "overrides": DEFAULT_OVERRIDES,
         "train_windows": len(train_w),
         "val_windows": len(val_w),
