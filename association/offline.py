@@ -121,10 +121,6 @@ def phone_frame_tables(frames: Sequence[PhoneFrame | None], times: Sequence[floa
     return PhoneTables(list(ids), tt, imu, ftm, rssi, age)
 
 
-#: the old name, kept only until trackfuse/pipeline.py calls `phone_frame_tables`
-phone_tables = phone_frame_tables
-
-
 def _chunk_score(
     rng: F64, pos: F64, times: F64, ph: PhoneTables, sl: slice, cfg: MatcherConfig, fps: float,
     range_cfgs: tuple[C.RangeCostConfig, C.RangeCostConfig],

@@ -14,11 +14,10 @@ last entry of a layout [cx, cy, w, h, depth]. Three estimators, one interface:
 
 `ChainedDepth([a, b, ...])` fills what the first leaves NaN from the next (e.g. ground plane
 for people whose feet are visible, the height prior for those cut by the bottom edge).
-Accuracy on simulated campus scenes (`trackfuse.detectors.evaluate`, median relative
-error against gt/depth.txt): ground plane 0.3 % on the simulator's exact boxes, 0.5-0.7 % on
-MOG2 boxes, 1.8 % on its noisy det.txt boxes; height prior 4-10 %, which is the spread of
-the simulated people's heights (1.5-1.9 m) around the 1.7 m prior. Given each person's true
-height and radius, the height prior reproduces the simulator's depth to 0.01 %.
+The ground plane is the more accurate where the feet are in the box; its error grows with
+the box's bottom-edge noise. The height prior's error is the spread of people's heights
+around the prior: with each person's true height and radius it is near exact (measured:
+docs/results.md).
 
 Camera conventions (those of trackfuse.sim.camera): x right, y down, z forward; no roll;
 pitch positive when looking down; the ground is a plane `height_m` below the camera centre.

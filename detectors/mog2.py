@@ -118,17 +118,13 @@ class MOG2Config(Config):
         full_fill: the foreground fill at which the score reaches 1.
     """
 
-    history: int = bounded(
-        500, 1, 1_000_000, "frames the background model remembers", integer=True
-    )
+    history: int = bounded(500, 1, 1_000_000, "frames the background model remembers", integer=True)
     var_threshold: float = bounded(
         16.0, 0.0, 1e6, "squared Mahalanobis distance for foreground, > 0"
     )
     detect_shadows: bool = True
     learning_rate: float | None = None
-    warmup_frames: int = bounded(
-        25, 1, 1_000_000, "frames that only train the model", integer=True
-    )
+    warmup_frames: int = bounded(25, 1, 1_000_000, "frames that only train the model", integer=True)
     process_scale: float = bounded(1.0, 0.0, 1.0, "resize factor before subtraction, > 0")
     open_kernel_px: int = bounded(
         3, 0, 1_000_000, "opening kernel, pixels at process scale", integer=True
@@ -173,7 +169,9 @@ class MOG2Config(Config):
             )
         lr = self.learning_rate
         if not (lr is None or lr == -1.0 or 0.0 <= lr <= 1.0):
-            raise ValueError(f"MOG2Config.learning_rate must be None, -1 (auto) or in [0, 1], got {lr}")
+            raise ValueError(
+                f"MOG2Config.learning_rate must be None, -1 (auto) or in [0, 1], got {lr}"
+            )
         b = self.box_aspect
         if not (b is None or b > 0):
             raise ValueError(f"MOG2Config.box_aspect must be None or > 0, got {b}")

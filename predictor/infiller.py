@@ -52,10 +52,8 @@ class PredictorInfiller(Infiller):
         checkpoint: a loaded Checkpoint, or a path (None: the shipped LTrajDiff weights).
         sampler: "ddim" or "ddpm" (diffusion models only).
         steps: DDIM steps. Default 5: with the shipped (residual over the PDR base,
-            y_0-predicting) checkpoint fewer steps were both faster and more accurate
-            (hidden-frame MSE-T 716 / 818 / 1304 px² at DDIM 5 / DDIM 10 / DDPM 1000 from
-            noise, 692 / 704 from x_T = 0 at DDIM 5 / 10, on the simulated test windows,
-            random masks; README); more steps add sample variance.
+            y_0-predicting) checkpoint fewer steps were both faster and more accurate; more
+            steps cost time linearly and add sample variance (measured: docs/results.md).
         samples: samples per window; > 1 gives their mean and the per-frame spread.
         eta: DDIM noise (0: deterministic).
         write_back: write the seen frames back after every reverse step (inpainting).
@@ -71,9 +69,8 @@ class PredictorInfiller(Infiller):
             write-back noise: deterministic with DDIM eta 0, an approximation of the
             conditional mean, which is what MSE rewards; `sample_loop`); "auto" (default):
             "zero" for one sample, "noise" for several (whose mean and spread need the
-            noise). Measured with the shipped checkpoint on the simulated val windows
-            (random masks, DDIM 5): MSE-T 373 px² / IoU-D 0.918 from zero against 490 /
-            0.910 from noise (the mean of 4 noise samples: 373 / 0.915).
+            noise). One sample from zero is more accurate than one from noise; the mean of
+            several noise samples is about as accurate as zero (measured: docs/results.md).
     """
 
     def __init__(

@@ -46,6 +46,8 @@ from trackfuse.predictor.scheduler import DDPMScheduler, sample_loop
 LAYOUT_DIM = 5
 BASE_EXTRAPOLATIONS = ("constant", "velocity")
 BASE_KINDS = ("internal", "pdr")
+
+
 @dataclass(frozen=True, kw_only=True)
 class LTrajDiffConfig(Config):
     """LTrajDiff hyper-parameters (CPU-sized defaults; the prototype used width 512).

@@ -584,3 +584,18 @@ def test_declared_video_missing_warns_and_falls_back_to_img1(tmp_path: Path) -> 
     with pytest.warns(UserWarning, match="reading frames from img1/"):
         seq = ds.Sequence.open(tmp_path)
     np.testing.assert_array_equal(seq.read_frame(1), _frame(1))
+
+
+def test_camera_json_north_deg_round_trips_and_unknown_keys_are_named(tmp_path) -> None:
+    p = tmp_path / "camera.json"
+    ds.write_camera(
+        p, ds.CameraModel(800, 800, 640, 360, height_m=4.0, pitch_deg=12.0, north_deg=275.5)
+    )
+    cam = ds.read_camera(p)
+    assert cam.north_deg == 275.5 and cam.height_m == 4.0
+    p.write_text('{"fx": 800, "fy": 800, "cx": 640, "cy": 360, "north": 3}')
+    with pytest.raises(ValueError, match=r"camera.json: unknown field\(s\) \['north'\]"):
+        ds.read_camera(p)
+    p.write_text('{"fx": 800, "fy": 800, "cx": 640, "cy": 360, "north_deg": "east"}')
+    with pytest.raises(ValueError, match="north_deg must be a finite number"):
+        ds.read_camera(p)

@@ -84,7 +84,15 @@ def test_blank_and_bad_frames():
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{"win_stride": (5, 8)}, {"scale": 1.0}, {"nms_iou": 1.5}, {"process_scale": 0.0}]
+    "kwargs",
+    [
+        {"win_stride": (5, 8)},
+        {"scale": 1.0},
+        {"nms_iou": 1.5},
+        {"process_scale": 0.0},
+        {"max_width": 63},
+        {"min_margin": float("nan")},
+    ],
 )
 def test_bad_config(kwargs):
     with pytest.raises(ValueError, match="HOGConfig"):

@@ -161,6 +161,11 @@ def test_bad_input():
         {"split_width_factor": 1.0},
         {"learning_rate": 2.0},
         {"warmup_frames": 0},
+        {"var_threshold": 0.0},  # open lower bound
+        {"min_area_px": float("nan")},
+        {"history": True},  # a bool is not a number of frames
+        {"open_kernel_px": 2.5},  # integer field
+        {"box_aspect": 0.0},
     ],
 )
 def test_bad_config(kwargs):

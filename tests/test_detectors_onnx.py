@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from trackfuse.detectors import ONNXDetector, decode_yolo, letterbox
-from trackfuse.detectors.onnx import Letterbox
+from trackfuse.detectors.onnx import Letterbox, ONNXConfig
 from trackfuse.types import Detections
 
 NET_W, NET_H = 160, 128  # network input (width, height)
@@ -196,3 +196,19 @@ def test_letterbox_round_trip():
     net_box[:, 0::2] = net_box[:, 0::2] * lb.scale_x + lb.pad_x
     net_box[:, 1::2] = net_box[:, 1::2] * lb.scale_y + lb.pad_y
     np.testing.assert_allclose(lb.to_frame(net_box), frame_box)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"conf_threshold": 1.5}, "conf_threshold"),
+        ({"nms_iou": -0.1}, "nms_iou"),
+        ({"pad_value": 256}, "pad_value"),
+        ({"max_detections": 0}, "max_detections"),
+        ({"input_size": (0, 640)}, "input_size"),
+        ({"layout": "yolov9"}, "layout"),
+    ],
+)
+def test_bad_config(kwargs, field):
+    with pytest.raises(ValueError, match=f"ONNXConfig.*{field}"):
+        ONNXConfig(**kwargs)

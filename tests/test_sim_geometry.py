@@ -150,6 +150,7 @@ def test_false_positives_rate():
         ({"vis_lo": 0.7, "vis_hi": 0.6}, "vis_hi"),
         ({"p_max": 1.5}, "p_max"),
         ({"fp_per_frame": -1.0}, "fp_per_frame"),
+        ({"depth_rel_noise": float("nan")}, "depth_rel_noise"),
     ],
 )
 def test_detector_config_bounds(kwargs, field):

@@ -19,6 +19,7 @@ from trackfuse.sim import (
     simulate_scene,
     write_scene,
 )
+from trackfuse.sim.scene import SimConfig
 from trackfuse.sim.world import PRESETS
 
 TEXT_FILES = (
@@ -180,6 +181,9 @@ def test_bad_arguments():
         simulate_scene("campus", -1)
     with pytest.raises(ValueError, match="frames"):
         simulate_scene("campus", 0, frames=0)
+    for kwargs, field in (({"frame_rate": 0.0}, "frame_rate"), ({"width": 8}, "width")):
+        with pytest.raises(ValueError, match=f"SimConfig.{field}"):
+            SimConfig(**kwargs)
     scene = simulate_scene("campus", 0, frames=5, render=False)
     with pytest.raises(ValueError, match="render=False"):
         write_scene(scene, "/nonexistent/never", video=True)

@@ -274,6 +274,56 @@ def test_fast_assignment_equals_the_shared_solver() -> None:
         assert cost[r, c].sum() == pytest.approx(cost[ref[:, 0], ref[:, 1]].sum())
 
 
+@pytest.mark.parametrize("fuse_score", [True, False])
+def test_small_frame_path_gives_bit_identical_tracks(monkeypatch, fuse_score: bool) -> None:
+    """A seeded crowd (births, misses, crossings, tentative tracks; mostly high scores, so
+    that stage 1 is often the whole association) tracked with `_match_small` allowed at any
+    size and never: every output array equal to the bit."""
+    rng = np.random.default_rng(11)
+    people = rng.uniform([50, 150], [590, 330], (6, 2))
+    vel = rng.normal(0, 6, (6, 2))
+    frames = []
+    for k in range(120):
+        people += vel
+        vel[(people[:, 0] < 30) | (people[:, 0] > 610), 0] *= -1
+        rows, scores = [], []
+        for cx, cy in people:
+            if rng.random() < 0.85:
+                rows.append(box(cx + rng.normal(0, 2), cy + rng.normal(0, 2)))
+                low = k % 7 == 0 and rng.random() < 0.5  # some frames with low scores
+                scores.append(0.3 if low else float(rng.choice([0.95, 0.7])))
+        if rng.random() < 0.2:  # clutter
+            rows.append(box(rng.uniform(40, 600), rng.uniform(100, 380)))
+            scores.append(0.85)
+        frames.append(dets(*zip(rows, scores)) if rows else Detections.empty())
+    import trackfuse.tracker as tracker_module
+
+    calls = {"n": 0, "hit": 0}
+    match_small = tracker_module._match_small
+
+    def counted(*args):  # noqa: ANN002, ANN202
+        out = match_small(*args)
+        calls["n"] += 1
+        calls["hit"] += out is not None
+        return out
+
+    monkeypatch.setattr(tracker_module, "_match_small", counted)
+    outs = {}
+    for name, pairs in (("python", 10**9), ("numpy", 0)):
+        monkeypatch.setattr(tracker_module, "_SMALL_PAIRS", pairs)
+        trk = make(fuse_score=fuse_score)
+        outs[name] = [trk.update(d) for d in frames] + [trk.finalize()]
+    assert calls["hit"] > 30 and calls["n"] > calls["hit"]  # both ways taken
+    for a, b in zip(outs["python"][:-1], outs["numpy"][:-1]):
+        for name in ("ids", "layouts", "states", "sources", "scores"):
+            assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True)
+    assert len(outs["python"][-1]) == len(outs["numpy"][-1]) > 3
+    for a, b in zip(outs["python"][-1], outs["numpy"][-1]):
+        assert a.id == b.id
+        assert np.array_equal(a.layouts, b.layouts, equal_nan=True)
+        assert np.array_equal(a.frames, b.frames)
+
+
 def test_hot_path_box_conversions_equal_trackfuse_boxes() -> None:
     rng = np.random.default_rng(7)
     c = np.column_stack([rng.uniform(0, 1000, (20, 2)), rng.uniform(0, 300, (20, 2))])

@@ -33,7 +33,9 @@ NEAR_M = 0.3
 @dataclass(frozen=True)
 class CameraModel:
     """Pinhole camera: focal lengths and principal point in pixels; optionally the camera's
-    height above the ground plane (metres) and its downward pitch (degrees)."""
+    height above the ground plane (metres), its downward pitch (degrees) and `north_deg`, the
+    compass bearing of its optical axis projected on the ground (degrees clockwise from
+    north; None: unknown)."""
 
     fx: float
     fy: float
@@ -41,11 +43,12 @@ class CameraModel:
     cy: float
     height_m: float | None = None
     pitch_deg: float | None = None
+    north_deg: float | None = None
 
     def __post_init__(self) -> None:
-        for f in ("fx", "fy", "cx", "cy", "height_m", "pitch_deg"):
+        for f in ("fx", "fy", "cx", "cy", "height_m", "pitch_deg", "north_deg"):
             v = getattr(self, f)
-            if v is None and f in ("height_m", "pitch_deg"):
+            if v is None and f in ("height_m", "pitch_deg", "north_deg"):
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"CameraModel.{f} must be a finite number, got {v!r}")
@@ -72,6 +75,8 @@ class CameraModel:
             d["height_m"] = self.height_m
         if self.pitch_deg is not None:
             d["pitch_deg"] = self.pitch_deg
+        if self.north_deg is not None:
+            d["north_deg"] = self.north_deg
         return d
 
 

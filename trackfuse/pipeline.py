@@ -101,19 +101,18 @@ class PipelineConfig:
             `stitch_max_gap_s`) into one id, and fill the gap between them with the infiller:
             the re-identification the online matcher missed. Off: ids as the tracker gave them.
             A later track that lies wholly inside a hidden span of the first (the first track
-            was re-identified after it) is put into that span the same way (on the nine
-            simulated campus test scenes, seeds 2000000-8: 132 -> 130 identity switches).
-            A wrong phone match joins two people; the phone matcher's gates make that rare.
+            was re-identified after it) is put into that span the same way. A wrong phone
+            match joins two people; the phone matcher's gates make that rare (measured:
+            docs/results.md).
         offline_phones: offline (`finish`), re-decide each track's phone from its whole
             observed life (`trackfuse.association.offline`: whole-track evidence, one phone
             per person at a time, greedy by evidence) before stitching, with the matcher's
             camera and frame rate (only for a `PhoneMatcher`; other identity hooks keep
             their labels); the online matcher's
-            labels stay in the per-frame results. Off: the online matcher's last label. On the
-            nine simulated campus test scenes (seeds 2000000-8, camera + phones + linear):
-            130 -> 125 identity switches, IDF1 0.599 -> 0.609, phone IDP 0.683 -> 0.706, MOTA
-            0.695 -> 0.675 (more gaps are joined and filled, and a fill between two correct
-            ends is still a straight line: wrong boxes in long gaps count as false positives).
+            labels stay in the per-frame results. Off: the online matcher's last label. On
+            trades MOTA for identity: more gaps are joined and filled, fewer switches, but a
+            fill between two correct ends is still a straight line, and its wrong boxes in long
+            gaps count as false positives (measured: docs/results.md).
         stitch_max_gap_s: longest gap (seconds) stitching bridges (the filler fills only what
             its own max_gap_s allows; a longer gap joins the ids and stays empty).
         stitch_by_motion: offline (`finish`, after the phone stitching), join fragments of
@@ -121,11 +120,8 @@ class PipelineConfig:
             starts where the first, continued at its speed, would be; one assignment over all
             ends and starts; never two different phones), and fill the gaps between them
             (tracks without a phone only up to `motion_stitch.fill_max_gap_s`). Off: the
-            ByteTrack-style output, one id per tracker track. Measured (camera + phones +
-            PDR, off -> on): nine simulated campus test scenes IDSW 111 -> 97, HOTA 0.600 ->
-            0.609; MOT17-derived (7 real sequences) HOTA 0.460 -> 0.493, IDSW 633 -> 624;
-            camera only: campus IDSW 170 -> 119, HOTA 0.435 -> 0.494; MOT15 FRCNN (real
-            detections, 11 sequences) HOTA 0.389 -> 0.388, IDSW 364 -> 348 (README).
+            ByteTrack-style output, one id per tracker track. On: fewer identity switches;
+            a wrong join merges two people (measured: docs/results.md).
         motion_stitch: the gates of motion stitching (`trackfuse.stitch.MotionStitchConfig`).
         detector_errors: "skip" (a detector exception on one frame gives an empty frame and a
             warning; `Pipeline.detector_failures` counts them) or "raise".
@@ -463,7 +459,7 @@ class Pipeline:
         (`trackfuse.association.offline`)."""
         from trackfuse.association import offline
 
-        tables = offline.phone_tables(self._phone_frames, self._times)
+        tables = offline.phone_frame_tables(self._phone_frames, self._times)
         cfg = offline.OfflineConfig(matcher=self.matcher.config)  # the matcher's cost terms
         scores = offline.track_phone_scores(
             tracks, tables, self.matcher.camera, config=cfg, frame_rate=self.matcher.frame_rate

@@ -20,9 +20,9 @@ both carry a phone, the same phone, and must pass two crowd tests (`crowd_ratio`
 `free_target`). One min-cost assignment between all ends and all starts (each end joins at
 most one start and vice versa; leaving an end or a start unlinked costs `max_cost` / 2, so a
 single good link beats two poor ones), solved per connected component of the candidate
-pairs, gives the links; chains of links give one id. 8000 random tracks take 1.7 s.
-A link is dropped when another candidate is almost as good (`ambiguity`), since a wrong link
-joins two people.
+pairs, gives the links; chains of links give one id. Solving per component keeps long runs
+with thousands of tracks fast (measured: docs/results.md). A link is dropped when another
+candidate is almost as good (`ambiguity`), since a wrong link joins two people.
 
 `MotionStitchConfig` documents each threshold and what it trades off. All positions in pixels,
 times in seconds.
@@ -95,16 +95,13 @@ class MotionStitchConfig:
         crowd_ratio: the link's error (box heights) must be at most this fraction of the
             distance from its end, and from its start, to the nearest other person observed in
             that frame: in a crowd a fragment's continuation must be proportionally more
-            precise. Candidate links on the MOT17-derived sequences (real walking, dense) with
-            a ratio <= 0.25 were 90 % right, 0.25-0.5 44 %, 0.5-1 33 %, 1-2 26 %, > 2 2 %; on
-            MOT15 (real detections) 56 %, 71 %, 13 %, 5 %, 3 %. Whole runs, ratio 0.5 / 1 /
-            off: MOT15 FRCNN (11 sequences, camera only; without stitching HOTA 0.389, IDSW
-            364) HOTA 0.388 / 0.382 / -, IDSW 348 / 346 / -; MOT17-derived with phones
-            0.491 / 0.499 / 0.475; six simulated campus val scenes with phones 0.603 / 0.601 /
-            0.601 (those two with the earlier 4 s `track_buffer_phone_s`). Lower trusts fewer links in crowds. 0 turns the test off.
+            precise. Links with a low ratio are far more often right than those with a high
+            one. Lower trusts fewer links in crowds (fewer wrong joins, more fragments left);
+            0 turns the test off (measured: docs/results.md).
         free_target: drop a link when another track, observed in the start's first frame,
             lies closer to the predicted position than the start does (the spot the end
-            walks to is taken: on MOT17-derived 8 % of such links were right).
+            walks to is taken): such links are rarely right, so dropping them costs few
+            true joins (measured: docs/results.md).
         ambiguity: a link is kept only if every other candidate of its end and of its start
             costs at least this much more (cost units). 0 keeps every assigned link; larger
             drops links in crowds, where a wrong join is most likely.

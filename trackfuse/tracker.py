@@ -33,7 +33,9 @@ the answer is provably the row-wise (or column-wise) minimum, i.e. whenever no t
 want the same detection. At a few boxes per frame the cost is numpy's per-call overhead
 (~0.5 us a call), so the hot path counts calls: each track's last observation (t, frame,
 score, box) is one row of `_obs`, copied from a per-frame detection table in one assignment;
-the Kalman steps skip re-checking what update() checked.
+the Kalman steps skip re-checking what update() checked; a frame of at most `_SMALL_PAIRS`
+track-detection pairs whose association is stage 1 alone is matched in Python floats
+(`_match_small`, bit-identical).
 Median update() on a loaded 2-core CPU: ~0.05 ms at 1.4 boxes per frame, ~0.08 ms on
 MOT15 KITTI-13 / ETH-Sunnyday public detections (~3 boxes, with low scores and tentative
 tracks), ~0.16 ms at 50 boxes.
@@ -128,6 +130,54 @@ def _iou(t_xyxy: F64, t_area: F64, d_xyxy: F64, d_area: F64) -> F64:
     union -= inter
     inter /= union
     return inter
+
+
+# Frames with at most this many track-detection pairs, every detection high-score and no
+# tentative track (stage 1 is then the whole association) are matched by `_match_small` in
+# Python floats: at a few boxes numpy's per-call overhead (~0.5 us a call, ~20 calls) costs
+# more than the arithmetic.
+_SMALL_PAIRS = 6
+
+
+def _match_small(
+    t_xyxy: F64, t_area: F64, d_xyxy: F64, d_area: F64, d_score: F64, cfg: TrackerConfig
+) -> tuple[list[int], list[bool]] | None:
+    """Stage 1 of `Tracker.update` for a few tracks (n) and detections (D), in Python floats,
+    when it is the whole association: the matched detection per track (n,) (-1: none) and
+    the used flag per detection (D,); None when some detection is below `high_thresh` (the
+    later stages have work) or two tracks want the same detection (a conflict: the numpy
+    path and the shared solver decide).
+
+    The same IEEE operations in the same order as `_iou`, the stage-1 cost and `_assign`'s
+    row-wise fast path (first minimum, as argmin), so the same answer to the bit (signed
+    zeros may differ inside an IoU of 0, which gives the same cost 1.0); tested against the
+    numpy path.
+    """
+    sc = d_score.tolist()
+    if min(sc) < cfg.high_thresh:
+        return None
+    db, da = d_xyxy.tolist(), d_area.tolist()
+    thresh, fuse = cfg.match_thresh, cfg.fuse_score
+    matched: list[int] = []
+    used = [False] * len(db)
+    for (x1, y1, x2, y2), a in zip(t_xyxy.tolist(), t_area.tolist()):
+        cost = []
+        for (u1, v1, u2, v2), b, s in zip(db, da, sc):
+            w = min(x2, u2) - max(x1, u1)
+            h = min(y2, v2) - max(y1, v1)
+            inter = (w if w > 0.0 else 0.0) * (h if h > 0.0 else 0.0)
+            iou = inter / ((a + b) - inter)
+            cost.append(1.0 - (iou * s if fuse else iou))
+        best = min(cost)
+        if best > thresh:
+            matched.append(-1)
+            continue
+        j = cost.index(best)
+        if used[j]:
+            return None
+        used[j] = True
+        matched.append(j)
+    return matched, used
 
 
 def _assign(cost: F64, thresh: float) -> tuple[I64, I64]:
@@ -628,10 +678,17 @@ class Tracker:
             np.maximum(box[:, 2:], kf.MIN_SIZE_PX, out=box[:, 2:])
             t_xyxy = box @ _CXCYWH_TO_XYXY  # predicted boxes (and the hidden tracks' final ones)
             t_area = box[:, 2] * box[:, 3]
-        matched = np.empty(n, np.int64)  # index of the matched usable detection, -1: none
-        matched.fill(-1)
-        used = np.zeros(n_det, bool)
-        if n and n_det:
+        small = None
+        if n and n_det and n * n_det <= _SMALL_PAIRS and not has_tent:
+            small = _match_small(t_xyxy, t_area, det_xyxy, det_area, det_score, cfg)
+        if small is not None:  # stage 1 was the whole association, done in Python floats
+            matched = np.array(small[0], np.int64)
+            used = np.array(small[1], bool)
+        else:
+            matched = np.empty(n, np.int64)  # index of the matched usable detection, -1: none
+            matched.fill(-1)
+            used = np.zeros(n_det, bool)
+        if n and n_det and small is None:
             iou = _iou(t_xyxy, t_area, det_xyxy, det_area)  # (n, D)
             fused = iou * det_score if cfg.fuse_score else iou
             n_high = np.count_nonzero(high)

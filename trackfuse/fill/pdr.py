@@ -96,8 +96,9 @@ SEEN, NONE, LINEAR, BRIDGE, EXTRAPOLATE = 0, -1, 1, 2, 3
 
 def _row_nanmedian(a: F64) -> F64:
     """np.nanmedian(a, axis=1) for (B, T), NaN for all-NaN rows, without its per-row
-    masked-array path (9 of the PDR fill's 33 ms on 32 windows, profiled): the sorted row's
-    middle value, or the mean of its two middle values."""
+    masked-array path (a large share of the PDR fill's time on small batches): the sorted
+    row's middle value, or the mean of its two middle values; identical results (measured:
+    docs/results.md)."""
     a = np.asarray(a, np.float64)
     n = (~np.isnan(a)).sum(axis=1)
     s = np.sort(a, axis=1)  # NaN last, as numpy sorts
@@ -198,17 +199,16 @@ class PhoneBridgeInfiller(Infiller):
             history holds no turn to calibrate on. 0: ignore the yaw there; 1: trust the
             Android convention (gravity up, rates counter-clockwise).
         spread_mps: ground standard deviation growth (metres per second away from the nearest
-            seen frame) for (phone bridge, phone extrapolation, linear fallback). Measured on
-            simulated validation scenes with detector-noise boxes, the median |cx error| /
-            spread is then about 0.3 (bridge), 0.4 (extrapolation), 0.7 (linear): on the
-            safe side, because the simulated phones are cleaner than real ones.
+            seen frame) for (phone bridge, phone extrapolation, linear fallback). Larger makes
+            the tracker trust filled boxes less; the defaults err wide (spread above the
+            simulated error), because the simulated phones are cleaner than real ones
+            (measured: docs/results.md).
         person_height_m: a typical person height, to convert metres to pixels for the spread.
         fallback: what fills the spans the phone cannot (no phone matched, a failed check):
             "linear" (interpolation, and extrapolation up to `max_extrapolate_s`) or
             "kalman" (RTS smoothing inside gaps, which follows the speed at both ends; linear
-            extrapolation beyond the seen frames). End to end on the nine simulated campus
-            test scenes (camera + phones) the two were within noise (kalman: HOTA 0.560 vs
-            0.558, IDSW 122 vs 119), so the simpler linear stays the default.
+            extrapolation beyond the seen frames). The two score within noise end to end,
+            so the simpler linear stays the default (measured: docs/results.md).
     """
 
     name: str = "pdr"

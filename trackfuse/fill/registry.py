@@ -51,7 +51,8 @@ def make_infiller(
         threads: torch threads for the learned model (1 suits the pipeline's small batches).
         model_max_span_s: the longest hidden span the learned model fills (None: all that fit
             its window with a seen frame each side); longer spans go to the fallback (pdr with
-            a camera, else linear). docs/results.md has the measurement behind the 1-s default.
+            a camera, else linear). Larger hands the model longer spans, which it fills no
+            better than the fallback (measured: docs/results.md).
         steps: DDIM steps (None: 2 for checkpoints that predict y_0, 5 for noise-predicting
             ones). Fewer is faster; below 2 the sample is a single regression from noise.
 

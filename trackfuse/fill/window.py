@@ -118,13 +118,10 @@ class SpanWindowInfiller(Infiller):
     def _base_spread(batch: InfillBatch, out: F64, spread: F64, fb: InfillResult | None) -> F64:
         """Spread of the frames a base-taking inner filler filled: sqrt(samples' spread² +
         base spread²), the base's alone where the inner gave none (one sample). The model
-        refines the dead reckoning and is about as accurate as it (shipped checkpoint, test
-        windows: MSE-T 691 against PDR's 690 px²), so the base's uncertainty still applies;
-        the samples' own spread is far narrower than their error. In the tracker (shipped
-        checkpoint, 3 simulated campus test scenes, predicted boxes within 5 frames of a
-        detection matched to ground truth at IoU 0.3), median |cx error| / cx spread went
-        from 74 with the samples' spread alone to 0.63 (a calibrated Gaussian gives 0.67);
-        PDR's own frames 0.29, on the safe side by design (`trackfuse.fill.pdr`)."""
+        refines the dead reckoning and is about as accurate as it, so the base's uncertainty
+        still applies; the samples' own spread is far narrower than their error, and alone
+        it would make the tracker trust predicted boxes far too much. PDR's own spread errs
+        wide on purpose (`trackfuse.fill.pdr`) (measured: docs/results.md)."""
         if fb is None or fb.spread is None:
             return spread
         fbs = np.asarray(fb.spread, np.float64)

@@ -400,7 +400,8 @@ def write_seqinfo(path: str | Path, info: SeqInfo) -> Path:
 
 
 def read_camera(path: str | Path) -> CameraModel:
-    """Parse camera.json ({"fx","fy","cx","cy"} and optional "height_m", "pitch_deg")."""
+    """Parse camera.json ({"fx","fy","cx","cy"} and optional "height_m", "pitch_deg",
+    "north_deg")."""
     p = Path(path)
     try:
         d = json.loads(p.read_text())
@@ -411,7 +412,7 @@ def read_camera(path: str | Path) -> CameraModel:
     missing = [k for k in ("fx", "fy", "cx", "cy") if k not in d]
     if missing:
         raise ValueError(f"{p}: field(s) {missing} missing")
-    unknown = sorted(set(d) - {"fx", "fy", "cx", "cy", "height_m", "pitch_deg"})
+    unknown = sorted(set(d) - {"fx", "fy", "cx", "cy", "height_m", "pitch_deg", "north_deg"})
     if unknown:
         raise ValueError(f"{p}: unknown field(s) {unknown}")
     try:

@@ -38,7 +38,9 @@ class DetectorConfig(Config):
     vis_lo: float = bounded(0.1, 0.0, 1.0, "visibility at or below which nobody is detected")
     vis_hi: float = bounded(0.6, 0.0, 1.0, "visibility from which occlusion stops lowering p")
     min_height_px: float = bounded(12.0, 0.0, 500.0, "shortest detectable box, pixels")
-    jitter_center: float = bounded(0.04, 0.0, 1.0, "std of the box centre noise, fraction of (w, h)")
+    jitter_center: float = bounded(
+        0.04, 0.0, 1.0, "std of the box centre noise, fraction of (w, h)"
+    )
     jitter_size: float = bounded(0.05, 0.0, 1.0, "std of the box log-size noise")
     score_concentration: float = bounded(12.0, 1.0, 1000.0, "Beta concentration of scores")
     fp_per_frame: float = bounded(0.3, 0.0, 50.0, "mean false positives per frame")
