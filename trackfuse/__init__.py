@@ -15,7 +15,11 @@ With phones and gap filling, `tf.Pipeline(detector, tracker, tf.PhoneMatcher(...
 Names other than the data types are imported on first use, so `import trackfuse` stays light.
 """
 
-from trackfuse.types import Detections, PhoneFrame, Source, State, Track
+from trackfuse.types import Detections as Detections
+from trackfuse.types import PhoneFrame as PhoneFrame
+from trackfuse.types import Source as Source
+from trackfuse.types import State as State
+from trackfuse.types import Track as Track
 
 __version__ = "0.1.0"
 

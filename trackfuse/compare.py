@@ -64,7 +64,6 @@ class RunConfig:
     stitch: bool = True
 
 
-
 # ----------------------------------------------------------------------------- evaluation
 def _track_arrays(tracks: list[Track], image_size: tuple[float, float]) -> tuple[NDArray, ...]:
     """(frames, ids, tlwh, phone) of the boxes that overlap the image (tracks.txt's rows)."""

@@ -94,8 +94,6 @@ class CameraLike(Protocol):
     cy: float
 
 
-
-
 _warned_default = False
 
 

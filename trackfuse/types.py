@@ -290,9 +290,7 @@ class Track:
         if not set(np.unique(self.states).tolist()) <= {s.value for s in State}:
             raise ValueError(f"Track {self.id}: unknown state codes {np.unique(self.states)}")
         if not set(np.unique(self.sources).tolist()) <= {s.value for s in Source}:
-            raise ValueError(
-                f"Track {self.id}: unknown source codes {np.unique(self.sources)}"
-            )
+            raise ValueError(f"Track {self.id}: unknown source codes {np.unique(self.sources)}")
         if self.spread is not None:
             self.spread = _float_array("Track.spread", self.spread, (5,), f)
 
