@@ -1205,33 +1205,27 @@ class Tracker:
         gapped = [p for p in pieces if (p["state"] != State.OBSERVED).any()]
         if not gapped:
             return
-        b = len(gapped)
-        t_max = max(len(p["frames"]) for p in gapped)
-        layouts = np.full((b, t_max, 5), np.nan)
-        mask = np.zeros((b, t_max), bool)
-        valid = np.zeros((b, t_max), bool)
-        tt = np.zeros((b, t_max))
-        phone = None
         with_phone = [self._phone_of.get(p["id"]) for p in gapped]
+        n_phone = None
         if any(with_phone) and any(pf is not None for pf in self._phone_frames):
             from trackfuse.channels import PHONE_CHANNELS
 
-            phone = np.full((b, t_max, len(PHONE_CHANNELS)), np.nan)
+            n_phone = len(PHONE_CHANNELS)
+        rows = []
         for i, p in enumerate(gapped):
-            n = len(p["frames"])
             obs = p["state"] == State.OBSERVED
-            layouts[i, :n][obs] = p["lay"][obs]
-            mask[i, :n] = obs
-            valid[i, :n] = True
-            tt[i, :n] = times[p["frames"] - 1]
-            tt[i, n:] = tt[i, n - 1] if n else 0.0
+            lay = np.where(obs[:, None], p["lay"], np.nan)
+            ph = None
             pid = with_phone[i]
-            if phone is not None and pid:
+            if n_phone is not None and pid:
+                ph = np.full((len(p["frames"]), n_phone), np.nan)
                 for k, fr in enumerate(p["frames"]):
                     pf = self._phone_frames[fr - 1]
                     if pf is not None and pid in set(pf.ids.tolist()):
-                        phone[i, k] = pf.features()[pf.index_of(pid)]
-        batch = InfillBatch(layouts, mask, tt, valid, phone, self.image_size)
+                        ph[k] = pf.features()[pf.index_of(pid)]
+            rows.append((lay, obs, times[p["frames"] - 1], ph))
+        batch = InfillBatch.pack(rows, self.image_size, phone_channels=n_phone)
+        layouts = batch.layouts
         result = infiller.fill(batch)
         out = np.asarray(result.layouts, dtype=np.float64)
         if out.shape != layouts.shape:
