@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip setuptools wheel
 	$(BIN)/pip install -q $(PIP_FLAGS) torch==2.13.0
-	$(BIN)/pip install -q $(PIP_FLAGS) -e '.[dev]'
+	$(BIN)/pip install -q $(PIP_FLAGS) -e '.[dev,cluster]'
 	touch $(STAMP)
 
 demo: $(STAMP)

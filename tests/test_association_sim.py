@@ -19,8 +19,14 @@ from trackfuse.sim.scene import simulate_scene, write_scene
 
 @pytest.fixture(scope="module")
 def sim_seq(tmp_path_factory):
+    # the online matcher's regression on the FTM model it was tuned on (the simulator's legacy
+    # iid model); on the correlated default this scene gives IDP 0.754 (docs/results.md)
+    from trackfuse.sim.scene import SimConfig
+    from trackfuse.sim.sensors import SensorConfig
+
     out = tmp_path_factory.mktemp("assoc") / "campus-7"
-    write_scene(simulate_scene("campus", 7, frames=200, render=False), out, video=False)
+    cfg = SimConfig(sensors=SensorConfig(ftm_model="legacy"))
+    write_scene(simulate_scene("campus", 7, frames=200, render=False, config=cfg), out, video=False)
     return out
 
 

@@ -13,14 +13,19 @@ import torch
 from trackfuse.association import xtranslator as xt
 from trackfuse.association.matcher import MatcherConfig, PhoneMatcher
 from trackfuse.experiments import association as ex
-from trackfuse.sim.scene import simulate_scene
+from trackfuse.sim.scene import SimConfig, simulate_scene
+from trackfuse.sim.sensors import SensorConfig
 
 
 @pytest.fixture(scope="module")
 def streams():
     torch.set_num_threads(1)
+    # the simulator's old iid FTM model: these tests are about the learned term's wiring, and
+    # on two 12 s scenes with the correlated default the combined matcher assigns nothing
+    # (campus seed 12: 0 assigned pairs, physics IDP 0.59; legacy: 66 pairs, IDP 1.0)
+    cfg = SimConfig(sensors=SensorConfig(ftm_model="legacy"))
     return [
-        ex.scene_stream(simulate_scene("campus", s, frames=120, render=False), seed=s)
+        ex.scene_stream(simulate_scene("campus", s, frames=120, render=False, config=cfg), seed=s)
         for s in (11, 12)
     ]
 

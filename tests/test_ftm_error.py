@@ -70,7 +70,11 @@ def test_with_ftm_error_replaces_readings():
     t = np.arange(0, 30, 0.1)
     xy = np.stack([np.linspace(-3, 3, len(t)), np.full(len(t), 10.0)], -1)
     cfg = SensorConfig(
-        ftm_sigma_m=0.0, ftm_nlos_prob=0.0, ftm_dropout_prob=0.0, ftm_outage_prob=0.0
+        ftm_model="legacy",  # with zero noise: exact ranges for with_ftm_error to replace
+        ftm_sigma_m=0.0,
+        ftm_nlos_prob=0.0,
+        ftm_dropout_prob=0.0,
+        ftm_outage_prob=0.0,
     )
     sig = synthesize_phone(t, xy, np.zeros(2), np.random.default_rng(3), cfg)
     out = with_ftm_error(sig, np.random.default_rng(4), ftm_model("uncalibrated-correlated"))

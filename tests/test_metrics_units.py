@@ -278,4 +278,14 @@ def test_phone_identity_counts():
     assert s["phone_tracks_with_owner"] == 2 and s["phone_never_correct_tracks"] == 0
     total = (c + c).summary()
     assert total["phone_IDP"] == pytest.approx(5 / 7)
+    # every owner frame here is matched to a track: coverage of tracked owner frames is the same
+    assert s["owner_phone_recall_tracked"] == pytest.approx(5 / 8)
+    # owner gt 1 also at frames 5-6 where nothing tracks it: 5 / 10 of all, 5 / 8 of tracked
+    c2 = phone_identity(
+        frames, tracks, phones, matches, {"a": 1, "b": 2}, frame_rate=10.0,
+        owner_gt_frames=np.r_[matches.frames, 5, 6], owner_gt_ids=np.r_[matches.gt_ids, 1, 1],
+    ).summary()  # fmt: skip
+    assert c2["owner_phone_recall"] == pytest.approx(5 / 10)
+    assert c2["owner_phone_recall_tracked"] == pytest.approx(5 / 8)
+    assert c2["phone_owner_frames_tracked"] == 8
     assert total["phone_assigned_track_frames"] == 14

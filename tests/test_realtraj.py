@@ -38,3 +38,34 @@ def test_build_one_sequence(tmp_path):
     assert len(a.wifi.t) > 0
     # same truth, different FTM: the uncalibrated phones range longer
     assert np.median(b.wifi.ftm_range) > np.median(a.wifi.ftm_range) + 1.0
+
+
+def test_path_overrides_restore():
+    from trackfuse.association import phone_paths as pp
+
+    with rt.matcher_overrides({"paths.accept": 0.95}):
+        assert pp.PathConfig().accept == 0.95
+        assert pp.PathConfig(accept=0.6).accept == 0.6
+    assert pp.PathConfig().accept == 0.8
+
+
+@pytest.mark.skipif(not HAVE, reason="shared/data (MOTChallenge ground truth) absent")
+def test_curve_end_to_end(tmp_path):
+    """One short real-trajectory sequence tracked once, the phones re-decided at two
+    operating points: abstaining more never covers more owners; the table and plot follow."""
+    out = rt.build_sequence("TUD-Stadtmitte", tmp_path / "c", models=("uncalibrated-correlated",))
+    seq_dir = out["uncalibrated-correlated"]
+    with rt.matcher_overrides(rt.REAL_MATCHER):
+        main, curve = rt.curve_one(seq_dir, tmp_path / "run", (0.5, 0.99))
+    assert (tmp_path / "run" / "tracks.txt").is_file()
+    assert (tmp_path / "run" / "accept-0.5" / "tracks.txt").is_file()
+    lo, hi = curve[0.5], curve[0.99]
+    assert lo["phone_assigned_track_frames"] >= hi.get("phone_assigned_track_frames", 0)
+    assert lo["owner_phone_recall"] >= np.nan_to_num(hi.get("owner_phone_recall", 0.0))
+    assert 0.0 <= main["owner_phone_recall_tracked"] <= 1.0
+    assert main["owner_phone_recall"] <= main["owner_phone_recall_tracked"] + 1e-9
+    res = {"split": "test", "models": {"uncalibrated-correlated": {"TUD-Stadtmitte": main}},
+           "curves": {"uncalibrated-correlated": {"TUD-Stadtmitte": {str(a): v for a, v in curve.items()}}}}  # fmt: skip
+    table = rt.results_table(res)
+    assert "IDP against owner coverage" in table and "| 0.99 |" in table
+    assert rt.plot_curves(res, tmp_path / "c.png").stat().st_size > 1000

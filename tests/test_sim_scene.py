@@ -143,7 +143,11 @@ def test_statistics_are_sensible(campus_folder):
     assert s["occlusion_gap_mean_frames"] > 1
     assert 0.3 < s["det_recall"] < 1.0 and s["det_precision"] > 0.8
     assert 2.0 < s["wifi_rate_hz"] < 3.1 and abs(s["imu_rate_hz"] - 50) < 0.5
-    assert 0.6 < s["ftm_err_std_los_m"] < 1.4
+    # the default FTM model, "correlated": multipath 0.5 m + white 0.25 m (a few gross
+    # outliers make the plain std unstable, so the robust spread), reported std 2.5 x 0.25 m
+    assert scene.config.sensors.ftm_model == "correlated"
+    assert 0.4 < s["ftm_err_robust_std_m"] < 0.9
+    assert 0.45 < s["ftm_std_reported_mean_m"] < 0.8
 
 
 def test_presets_match_the_issue():
@@ -276,3 +280,83 @@ def test_random_north_corpus_turns_only_the_compass(tmp_path) -> None:
     again = simulate_corpus(tmp_path / "a", "test", 1, frames=20, presets=["campus"],
                             progress=False, random_north=True)[0]  # fmt: skip
     assert (again / "phones" / "imu.csv").read_text() == (turned / "phones" / "imu.csv").read_text()
+
+
+# -- the FTM error model (issue 14) ------------------------------------------------------------
+#: sha256[:16] of campus seed 5, 80 frames, as the simulator wrote it before the FTM model was
+#: a choice (sim.json without the two keys the choice added)
+LEGACY_CAMPUS_5_80 = {
+    "seqinfo.ini": "5bda2a73360fc2f4",
+    "camera.json": "1e89e68e84723ecf",
+    "gt/gt.txt": "4acc61b881e9a959",
+    "gt/depth.txt": "7ebde5f079ff0b9a",
+    "det/det.txt": "e8f4e46e0e601c5c",
+    "phones/imu.csv": "add454ccb0c499ee",
+    "phones/wifi.csv": "106d5cf13e790cf0",
+    "phones/owners.csv": "ad2c4e1180e25831",
+    "sim.json": "4c3fa6870866e571",
+}
+
+
+def _sha(folder, name: str) -> str:
+    import hashlib
+
+    data = (folder / name).read_bytes()
+    if name == "sim.json":
+        meta = json.loads(data)
+        assert meta["config"]["sensors"].pop("ftm_model") == "legacy"
+        assert meta["config"]["sensors"].pop("ftm_error") is None
+        data = (json.dumps(meta, indent=1, sort_keys=True) + "\n").encode()
+    return hashlib.sha256(data).hexdigest()[:16]
+
+
+def test_legacy_ftm_model_writes_the_old_simulators_files(tmp_path):
+    from trackfuse.sim.sensors import SensorConfig
+
+    cfg = SimConfig(sensors=SensorConfig(ftm_model="legacy"))
+    out = write_scene(simulate_scene("campus", 5, 80, render=False, config=cfg),
+                      tmp_path / "seq", video=False)  # fmt: skip
+    assert {name: _sha(out, name) for name in TEXT_FILES} == LEGACY_CAMPUS_5_80
+    # the default model changes the FTM readings only
+    new = write_scene(simulate_scene("campus", 5, 80, render=False), tmp_path / "new",
+                      video=False)  # fmt: skip
+    for name in ("gt/gt.txt", "det/det.txt", "phones/imu.csv", "phones/owners.csv"):
+        assert (new / name).read_bytes() == (out / name).read_bytes(), name
+    assert (new / "phones/wifi.csv").read_bytes() != (out / "phones/wifi.csv").read_bytes()
+
+
+def test_cli_and_corpus_choose_the_ftm_model(tmp_path, capsys):
+    seqs = {}
+    for model in ("legacy", "uncalibrated-correlated"):
+        seqs[model] = tmp_path / model
+        argv = ["simulate", str(seqs[model]), "--seed", "1", "--frames", "50", "--no-video",
+                "--ftm-model", model]  # fmt: skip
+        assert main(argv) == 0
+        meta = json.loads((seqs[model] / "sim.json").read_text())
+        assert meta["config"]["sensors"]["ftm_model"] == model
+    assert "FTM model uncalibrated-correlated" in capsys.readouterr().out
+    a, b = seqs["legacy"], seqs["uncalibrated-correlated"]
+    assert (a / "det/det.txt").read_bytes() == (b / "det/det.txt").read_bytes()
+    ra = ds.Sequence.open(a).phones().wifi.ftm_range
+    rb = ds.Sequence.open(b).phones().wifi.ftm_range
+    # uncalibrated phones read 1.5-2.5 m long (legacy: unbiased but for NLOS)
+    assert 0.8 < np.median(rb) - np.median(ra) < 3.0
+    with pytest.raises(SystemExit):
+        main(["simulate", str(tmp_path / "x"), "--ftm-model", "gaussian", "--no-video"])
+    assert "invalid choice: 'gaussian'" in capsys.readouterr().err
+    # a corpus records the model; a folder of another model is rewritten, not kept
+    kw = {"frames": 5, "presets": ["crowd"], "progress": False}
+    legacy = simulate_corpus(tmp_path / "c", "test", 1, ftm_model="legacy", **kw)[0]
+    wifi_legacy = (legacy / "phones/wifi.csv").read_text()
+    index = json.loads((legacy.parent / "corpus.json").read_text())
+    assert index["ftm_model"] == "legacy"
+    simulate_corpus(tmp_path / "c", "test", 1, **kw)
+    assert json.loads((legacy / "sim.json").read_text())["config"]["sensors"]["ftm_model"] == (
+        "correlated"
+    )
+    assert (legacy / "phones/wifi.csv").read_text() != wifi_legacy
+    assert main(["simulate-corpus", str(tmp_path / "d"), "--split", "val", "--n", "1",
+                 "--frames", "5", "--ftm-model", "calibrated-iid"]) == 0  # fmt: skip
+    assert json.loads((tmp_path / "d/val/corpus.json").read_text())["ftm_model"] == "calibrated-iid"
+    with pytest.raises(ValueError, match="unknown FTM model 'x'"):
+        simulate_corpus(tmp_path / "e", "test", 1, ftm_model="x", **kw)

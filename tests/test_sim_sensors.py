@@ -7,8 +7,16 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from trackfuse.channels import ACC, GRAV, GYR, LIN, MAG, QUAT
-from trackfuse.sim.scene import simulate_scene
-from trackfuse.sim.sensors import SensorConfig, synthesize_phone, trajectory_kinematics
+from trackfuse.sim.ftm_error import FTM_MODELS, FtmErrorConfig
+from trackfuse.sim.scene import SimConfig, simulate_scene
+from trackfuse.sim.sensors import (
+    FTM_MODEL_NAMES,
+    SensorConfig,
+    synthesize_phone,
+    trajectory_kinematics,
+)
+
+LEGACY = SensorConfig(ftm_model="legacy")
 
 
 def circle_walk(
@@ -38,10 +46,10 @@ def world_rotations(imu):
 
 
 @pytest.mark.parametrize("sigma", [0.5, 1.0, 2.0])
-def test_ftm_error_spread_matches_config(sigma):
+def test_legacy_ftm_error_spread_matches_config(sigma):
     # 12 minutes at 3 Hz: about 2000 readings (std estimated to about 2 %).
     t, xy = circle_walk(720.0)
-    cfg = SensorConfig(ftm_sigma_m=sigma)
+    cfg = SensorConfig(ftm_model="legacy", ftm_sigma_m=sigma)
     sig = synthesize_phone(t, xy, np.zeros(2), np.random.default_rng(0), cfg)
     err = sig.ftm_range - sig.true_range
     los = ~sig.nlos
@@ -59,8 +67,10 @@ def test_ftm_error_spread_matches_config(sigma):
     assert 2.4 < rate < 2.95
 
 
-def test_ftm_spread_over_a_long_simulated_scene():
-    scene = simulate_scene("campus", seed=11, frames=1500, render=False)
+def test_legacy_ftm_spread_over_a_long_simulated_scene():
+    scene = simulate_scene(
+        "campus", seed=11, frames=1500, render=False, config=SimConfig(sensors=LEGACY)
+    )
     err = np.concatenate([s.ftm_range - s.true_range for s in scene.phones.values()])
     nlos = np.concatenate([s.nlos for s in scene.phones.values()])
     sigma = scene.config.sensors.ftm_sigma_m
@@ -169,7 +179,7 @@ def test_moving_receiver_and_line_of_sight():
     recv = np.stack([0.5 * t, np.zeros_like(t)], -1)  # a receiver driving along x
     blocked = np.ones(len(t), bool)
     sig = synthesize_phone(
-        t, xy, recv, np.random.default_rng(6), los_blocked=blocked, receiver_height_m=1.5
+        t, xy, recv, np.random.default_rng(6), LEGACY, los_blocked=blocked, receiver_height_m=1.5
     )
     rx = np.interp(sig.wifi_t + sig.clock_offset_s, t, recv[:, 0])
     px = np.interp(sig.wifi_t + sig.clock_offset_s, t, xy[:, 0])
@@ -219,6 +229,17 @@ def test_bad_receiver_and_config():
         SensorConfig(step_freq_hz=(2.5, 1.5))
     with pytest.raises(ValueError, match="holding_probs"):
         SensorConfig(holding_probs=(0.5, 0.5, 0.5))
+    with pytest.raises(ValueError, match="ftm_model='bogus'.*choose from"):
+        SensorConfig(ftm_model="bogus")
+    # a legacy parameter under a fitted model would be silently ignored: refused
+    with pytest.raises(
+        ValueError, match="fields ftm_sigma_m, ftm_dropout_prob apply to ftm_model='legacy' only"
+    ):
+        SensorConfig(ftm_sigma_m=0.5, ftm_dropout_prob=0.0)
+    with pytest.raises(ValueError, match="ftm_error applies"):
+        SensorConfig(ftm_model="legacy", ftm_error=FtmErrorConfig())
+    with pytest.raises(ValueError, match="FtmErrorConfig or None"):
+        SensorConfig(ftm_error={"white_std_m": 0.1})
 
 
 @pytest.mark.parametrize("offset", [90.0, -37.0])
@@ -240,3 +261,104 @@ def test_north_offset_turns_only_the_compass_channels(offset):
     np.testing.assert_allclose(
         np.abs((world_rotations(off.imu).inv() * turned).magnitude()), 0.0, atol=1e-6
     )
+
+
+# -- the FTM error models (issue 14) -----------------------------------------------------------
+def _golden_walk():
+    t = np.arange(0, 30, 0.1)
+    xy = np.stack([np.cos(t / 5) * 8 + 2, 6 + 0.5 * t], -1)
+    return t, xy, (t > 10) & (t < 18)
+
+
+def _digest(sig) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for a in (sig.imu_t, sig.imu, sig.wifi_t, sig.ftm_range, sig.ftm_std, sig.rssi,
+              sig.true_range, sig.nlos, sig.walking):  # fmt: skip
+        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    h.update(repr((sig.clock_offset_s, sig.step_freq_hz, sig.holding)).encode())
+    return h.hexdigest()[:16]
+
+
+def test_legacy_model_reproduces_the_old_simulator_bit_for_bit():
+    # The digest of this phone as the simulator made it before the FTM model was a choice.
+    t, xy, blk = _golden_walk()
+    sig = synthesize_phone(t, xy, np.zeros(2), np.random.default_rng(11), LEGACY, los_blocked=blk)
+    assert _digest(sig) == "23a51fef88c28562"
+
+
+def test_default_ftm_model_is_the_correlated_fitted_one():
+    assert SensorConfig().ftm_model == "correlated"
+    assert SensorConfig().ftm_error_config() == FTM_MODELS["correlated"]
+    assert LEGACY.ftm_error_config() is None
+    assert set(FTM_MODEL_NAMES) == {"legacy", *FTM_MODELS}
+    t, xy = circle_walk(720.0)
+    out = {}
+    for name, cfg in (("legacy", LEGACY), ("correlated", SensorConfig())):
+        sig = synthesize_phone(t, xy, np.zeros(2), np.random.default_rng(3), cfg)
+        err = sig.ftm_range - sig.true_range
+        ok = ~sig.nlos & (np.abs(err) < 2.5)  # no NLOS episode, no outlier
+        e = err[ok] - err[ok].mean()
+        out[name] = (float(np.corrcoef(e[:-1], e[1:])[0, 1]), float(e.std()), sig)
+    lag1, spread, sig = out["correlated"]
+    # Multipath (0.5 m, 1.4 s) + white (0.25 m) at about 3 Hz: lag-1 autocorrelation
+    # 0.79 x 0.25 / 0.3125 = 0.63; the legacy model's readings are independent.
+    assert 0.45 < lag1 < 0.8
+    assert abs(out["legacy"][0]) < 0.15
+    assert spread == pytest.approx(np.hypot(0.5, 0.25), rel=0.2)
+    # The reported std is about 2.5 x the white noise, whatever the actual error.
+    assert np.median(sig.ftm_std) == pytest.approx(2.5 * 0.25, rel=0.15)
+    assert 0.002 < np.mean(np.abs(sig.ftm_range - sig.true_range) > 4.0) < 0.03  # outliers
+    assert 2.5 < len(sig.wifi_t) / 720.0 < 3.0  # 3 % dropouts plus outages
+
+
+def test_ftm_models_share_the_imu_rssi_and_clock_of_a_seed():
+    t, xy, blk = _golden_walk()
+    rngs = [np.random.default_rng(4), np.random.default_rng(4)]
+    a = synthesize_phone(t, xy, np.zeros(2), rngs[0], LEGACY, los_blocked=blk)
+    b = synthesize_phone(t, xy, np.zeros(2), rngs[1], SensorConfig(), los_blocked=blk)
+    np.testing.assert_array_equal(a.imu, b.imu)
+    np.testing.assert_array_equal(a.imu_t, b.imu_t)
+    assert a.clock_offset_s == b.clock_offset_s
+    common, ia, ib = np.intersect1d(a.wifi_t, b.wifi_t, return_indices=True)
+    assert len(common) > 0.85 * len(a.wifi_t)
+    np.testing.assert_array_equal(a.rssi[ia], b.rssi[ib])
+    np.testing.assert_array_equal(a.true_range[ia], b.true_range[ib])
+    assert not np.array_equal(a.ftm_range[ia], b.ftm_range[ib])
+    # The caller's generator continues the same way under both models.
+    assert rngs[0].random() == rngs[1].random()
+
+
+def test_blocked_line_of_sight_starts_nlos_episodes():
+    t, xy = circle_walk(600.0)
+    frac = []
+    for blocked in (False, True):
+        sig = synthesize_phone(t, xy, np.zeros(2), np.random.default_rng(9), SensorConfig(),
+                               los_blocked=np.full(len(t), blocked))  # fmt: skip
+        frac.append(sig.nlos.mean())
+        if blocked:  # episodes lengthen the range
+            err = sig.ftm_range - sig.true_range
+            assert np.median(err[sig.nlos]) > np.median(err[~sig.nlos]) + 0.5
+    # 0.02 episodes/s of 3 s mean: about 6 % of the time; 0.2/s: most of it.
+    assert frac[0] < 0.15
+    assert frac[1] > 0.3 > frac[0] + 0.1
+
+
+def test_uncalibrated_and_custom_ftm_models():
+    t, xy = circle_walk(120.0)
+    cfg = SensorConfig(ftm_model="uncalibrated-correlated")
+    meds = []
+    for seed in range(4):
+        sig = synthesize_phone(t, xy, np.zeros(2), np.random.default_rng(seed), cfg)
+        meds.append(np.median(sig.ftm_range - sig.true_range))
+    assert all(1.2 < m < 2.9 for m in meds)  # a constant offset of 1.5-2.5 m per phone
+    assert np.ptp(meds) > 0.1  # phones differ
+    quiet = FtmErrorConfig(multipath_std_m=0.0, nlos_rate_hz=0.0, nlos_rate_blocked_hz=0.0,
+                           outlier_prob=0.0, white_std_m=0.1, dropout_prob=0.0,
+                           outage_prob=0.0)  # fmt: skip
+    sig = synthesize_phone(t, xy, np.zeros(2), np.random.default_rng(0),
+                           SensorConfig(ftm_error=quiet))  # fmt: skip
+    err = sig.ftm_range - sig.true_range
+    assert err.std() == pytest.approx(0.1, rel=0.2)
+    assert len(sig.wifi_t) == len(sig.true_range) > 3.0 * 120 - 3

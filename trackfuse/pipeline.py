@@ -113,6 +113,12 @@ class PipelineConfig:
             trades MOTA for identity: more gaps are joined and filled, fewer switches, but a
             fill between two correct ends is still a straight line, and its wrong boxes in long
             gaps count as false positives (measured: docs/results.md).
+        offline_method: how `offline_phones` decides: "paths" (`association.phone_paths`:
+            one hidden path per phone over the tracks, window by window, each phone's FTM
+            offset estimated, a track given a phone only when the posterior is high enough;
+            abstains on walking pairs; optionally tracks cut where the phones say they
+            changed person, `PathConfig.cut_tracks`)
+            or "scores" (`association.offline`: whole-track evidence, greedy by score).
         stitch_max_gap_s: longest gap (seconds) stitching bridges (the filler fills only what
             its own max_gap_s allows; a longer gap joins the ids and stays empty).
         stitch_by_motion: offline (`finish`, after the phone stitching), join fragments of
@@ -136,6 +142,7 @@ class PipelineConfig:
     extension_stride: int = bounded(5, 1, 1000, integer=True)
     stitch_by_phone: bool = True
     offline_phones: bool = True
+    offline_method: str = "paths"
     stitch_max_gap_s: float = bounded(30.0, 0.0, 3600.0)
     stitch_by_motion: bool = True
     motion_stitch: MotionStitchConfig = field(default_factory=MotionStitchConfig)
@@ -143,6 +150,11 @@ class PipelineConfig:
 
     def __post_init__(self) -> None:
         check_bounds(self)
+        if self.offline_method not in ("paths", "scores"):
+            raise ValueError(
+                f"PipelineConfig.offline_method must be 'paths' or 'scores', "
+                f"got {self.offline_method!r}"
+            )
         if self.detector_errors not in ("skip", "raise"):
             raise ValueError(
                 f"PipelineConfig.detector_errors must be 'skip' or 'raise', "
@@ -278,6 +290,7 @@ class Pipeline:
         self.fill_calls = 0  # batched infiller calls (one per frame at most)
         self.tracker_ms: list[float] = []  # milliseconds of each Tracker.update (whole runs)
         self.motion_links = 0  # fragments joined by `_stitch_motion` (finish)
+        self.phone_posterior = None  # association.phone_paths.PhonePosterior (finish, "paths")
         self.calibration: Any = None  # trackfuse.calibrate.SelfCalibration (run.build_pipeline)
         self.calibration_boxes: Any = None  # the boxes it was fitted to (run.self_calibrate)
         self.detect_every = 1  # run.run_sequence detects on every N-th frame
@@ -469,17 +482,37 @@ class Pipeline:
 
     def _offline_phones(self, tracks: list[Track]) -> list[Track]:
         """Re-decide every track's phone from its whole observed life
-        (`trackfuse.association.offline`)."""
+        (`trackfuse.association.phone_paths` or `.offline`, by `offline_method`)."""
         from trackfuse.association import offline
 
         tables = offline.phone_frame_tables(self._phone_frames, self._times)
-        cfg = offline.OfflineConfig(matcher=self.matcher.config)  # the matcher's cost terms
-        scores = offline.track_phone_scores(
-            tracks, tables, self.matcher.camera, config=cfg, frame_rate=self.matcher.frame_rate
-        )
-        got = offline.assign_phones(
-            tracks, scores, tables.ids, config=cfg, frame_rate=self.matcher.frame_rate
-        )
+        fps = self.matcher.frame_rate
+        if self.config.offline_method == "paths":
+            from trackfuse.association import phone_paths as pp
+
+            pcfg = pp.PathConfig()
+            recv = self.matcher.config.receiver_height_m
+            post = pp.phone_posteriors(tracks, tables, self.matcher.camera, frame_rate=fps,
+                                       config=pcfg, receiver_height_m=recv)  # fmt: skip
+            cuts: dict[int, list[int]] = {}
+            if pcfg.cut_tracks:
+                cuts = pp.split_points(
+                    post, accept=pcfg.split_accept, min_windows=pcfg.split_windows
+                )
+            if cuts:
+                first = max(self.tracker.reserve_ids(sum(map(len, cuts.values()))),
+                            max(t.id for t in tracks) + 1)  # fmt: skip
+                tracks = pp.split_tracks(tracks, cuts, first)
+                post = pp.phone_posteriors(tracks, tables, self.matcher.camera, frame_rate=fps,
+                                           config=pcfg, receiver_height_m=recv)  # fmt: skip
+            self.phone_posterior = post
+            got = pp.assign_from_posteriors(tracks, post, pcfg, frame_rate=fps)
+        else:
+            cfg = offline.OfflineConfig(matcher=self.matcher.config)  # the matcher's terms
+            scores = offline.track_phone_scores(
+                tracks, tables, self.matcher.camera, config=cfg, frame_rate=fps
+            )
+            got = offline.assign_phones(tracks, scores, tables.ids, config=cfg, frame_rate=fps)
         return [dataclasses.replace(t, phone_id=got.get(t.id)) for t in tracks]
 
     def flush(self) -> list[FrameResult]:

@@ -538,6 +538,26 @@ def save_sequence(
     return d
 
 
+def write_heading(out_dir: str | Path, tracks: list[Track], seq: Any) -> Path | None:  # noqa: ANN401
+    """out_dir/heading.json: the phones' heading offsets and the camera's north from the
+    matched tracks (`trackfuse.heading.calibrate_tracks`; camera.json's north_deg when given),
+    written atomically; None (nothing written) for a sequence without phone IMU logs."""
+    from trackfuse.geometry import CameraModel
+    from trackfuse.heading import calibrate_tracks, write_heading_json
+
+    if getattr(seq, "imu", None) is None:
+        return None
+    series = seq.phone_series()
+    if series is None or len(series.phone_ids) == 0:
+        return None
+    cam = seq.camera if seq.camera is not None else CameraModel.default(*seq.info.image_size)
+    cal = calibrate_tracks(
+        tracks, series.times, series.phone_ids.tolist(), series.imu, cam,
+        known_north_deg=getattr(cam, "north_deg", None),
+    )  # fmt: skip
+    return write_heading_json(Path(out_dir) / "heading.json", cal)
+
+
 def track_sequence(
     source: Any,  # noqa: ANN401  (a path: video, image folder, sequence folder; or a Sequence)
     out_dir: str | Path,
@@ -564,8 +584,9 @@ def track_sequence(
     detect_every: int = 1,
     save_as: str | Path | None = None,
 ) -> TrackRun:
-    """Track one input; write out_dir/tracks.txt, tracks.csv (+ annotated.mp4, and
-    calibration.json when the camera was self-calibrated).
+    """Track one input; write out_dir/tracks.txt, tracks.csv, heading.json (with phone logs,
+    `write_heading`) (+ annotated.mp4, and calibration.json when the camera was
+    self-calibrated).
 
     Args: as `build_pipeline`; `source` is a video file, an image folder, a sequence folder
     (`trackfuse.io.media.open_input`, with `fps`, `phone_logs` (a folder) or `imu` / `wifi`,
@@ -619,6 +640,7 @@ def track_sequence(
         secs = time.perf_counter() - t0
         out = Path(out_dir)
         txt, csv = write_tracks(out, tracks, seq.info.image_size)
+        write_heading(out, tracks, seq)
         cal_path = None
         if pipe.calibration is not None:
             import json

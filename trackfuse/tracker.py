@@ -1189,6 +1189,13 @@ class Tracker:
             out = mapped
         return out
 
+    def reserve_ids(self, k: int) -> int:
+        """Reserve `k` track ids that no live or future track will get (offline cuts of a
+        track into pieces); returns the first."""
+        first = self._next_id
+        self._next_id += max(0, int(k))
+        return first
+
     def finalize(self, infiller: Infiller | None = None) -> list[Track]:
         """Whole histories of the confirmed tracks, hidden spans filled by `infiller`.
 

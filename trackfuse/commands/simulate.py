@@ -17,7 +17,19 @@ from trackfuse.sim.scene import (
     simulate_scene,
     write_scene,
 )
+from trackfuse.sim.sensors import DEFAULT_FTM_MODEL, FTM_MODEL_NAMES, SensorConfig
 from trackfuse.sim.world import PRESETS
+
+FTM_MODEL_HELP = (
+    "the phones' FTM (Wi-Fi ranging) error model (default %(default)s): correlated = "
+    "calibrated phones with a slowly varying multipath bias (0.5 m, 1.4 s) plus white noise "
+    "(0.25 m), NLOS episodes lasting seconds (10x more often behind occluders), 1 %% outliers, "
+    "outages, a reported std that is not the real spread (fitted to real Android RTT "
+    "readings, trackfuse.sim.ftm_error); uncalibrated-correlated adds a constant per-phone "
+    "offset of 1.5-2.5 m; uncalibrated-harsh offsets of 1-3.5 m, more bias, NLOS and outages; "
+    "calibrated-iid white noise and outliers only; legacy the simulator's old iid model "
+    "(sigma 1 m, per-reading NLOS; the same output as before this option for a seed)"
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -53,6 +65,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="length in seconds (round(seconds x fps) frames); the same scene at every --fps, "
         "and at 10 Hz the scene of --frames round(seconds x 10)",
+    )
+    p.add_argument(
+        "--ftm-model", choices=FTM_MODEL_NAMES, default=DEFAULT_FTM_MODEL, help=FTM_MODEL_HELP
     )
     p.add_argument("--no-video", dest="video", action="store_false", help="do not render video.mp4")
     p.add_argument(
@@ -91,6 +106,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "every simulated camera looks along world +y, so without it a model can read the "
         "walking direction in the image off the compass",
     )
+    c.add_argument(
+        "--ftm-model", choices=FTM_MODEL_NAMES, default=DEFAULT_FTM_MODEL, help=FTM_MODEL_HELP
+    )
     c.set_defaults(handler=run_corpus)
 
 
@@ -113,13 +131,16 @@ def run_simulate(args: argparse.Namespace) -> int:
     else:
         seconds = DEFAULT_FRAMES / 10.0 if args.seconds is None else args.seconds
         frames, duration = frames_for_seconds(seconds, args.fps)
-    config = SimConfig(frame_rate=args.fps)
+    config = SimConfig(frame_rate=args.fps, sensors=SensorConfig(ftm_model=args.ftm_model))
     scene = simulate_scene(
         args.preset, args.seed, frames, render=args.video, config=config, duration_s=duration
     )
     folder = write_scene(scene, args.out, video=args.video, progress=args.video)
     stats = scene_statistics(scene)
-    print(f"wrote {folder} ({frames} frames at {args.fps:g} Hz, {time.perf_counter() - t0:.1f} s)")
+    print(
+        f"wrote {folder} ({frames} frames at {args.fps:g} Hz, FTM model {args.ftm_model}, "
+        f"{time.perf_counter() - t0:.1f} s)"
+    )
     print(json.dumps(stats))
     if args.preview:
         from trackfuse.sim.preview import write_preview
@@ -132,7 +153,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 def run_corpus(args: argparse.Namespace) -> int:
     folders = simulate_corpus(
         args.out, args.split, args.n, args.frames, args.video, presets=args.preset,
-        random_north=args.random_north,
+        random_north=args.random_north, ftm_model=args.ftm_model,
     )  # fmt: skip
     print(f"wrote {len(folders)} scenes under {args.out}/{args.split}")
     return 0

@@ -7,7 +7,8 @@ error (x exp(N(0, 0.08))), so the figures measure the matcher, not the tracker.
 
 Sweeps (each on the simulated test corpus, seeds from `trackfuse.sim.corpus_seeds("test")`):
 - window length W in frames (1, 3, 5, 10, 30),
-- FTM noise (SensorConfig.ftm_sigma_m from 0.5 to 3 m),
+- FTM noise (the simulator's legacy iid FTM model, SensorConfig(ftm_model="legacy",
+  ftm_sigma_m=...) from 0.5 to 3 m; the other sweeps use the default, "correlated"),
 - the fraction of people carrying phones (phones synthesised with the simulator's own sensor
   model, `trackfuse.sim.synthesize_phone`, for a chosen fraction of the people in view),
 for three cost variants: physics-only (range, range bias, motion, turn, RSSI), learned-only
@@ -366,7 +367,7 @@ def run_experiments(
                 rows["window"].append(_row(preset, variant, c, window_frames=w))
         log(f"window sweep {preset}: {time.monotonic() - t0:.0f} s")
     for sigma in protocol.ftm_sigmas:
-        sensors = SensorConfig(ftm_sigma_m=float(sigma))
+        sensors = SensorConfig(ftm_model="legacy", ftm_sigma_m=float(sigma))
         noisy = main_streams("test", protocol.presets, protocol.n_test, protocol.frames,
                              sensors=sensors)  # fmt: skip
         for preset, streams in noisy.items():
@@ -489,10 +490,42 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--n-train", type=int, default=0, help="X-Translator training scenes per preset")
     p.add_argument("--frames", type=int, default=0, help="frames per scene (default 600)")
     p.add_argument("--model", default=None, help="X-Translator checkpoint (default: train one)")
+    p.add_argument(
+        "--real", metavar="CORPUS", default=None,
+        help="instead: end to end on the real-trajectory corpus at CORPUS (built there from "
+        "../shared/data when absent; trackfuse.experiments.realtraj): phone IDP, owner "
+        "coverage and the owners' switches against camera-only, with the IDP-vs-coverage "
+        "curve (OUT/real.md, real.json, real_curve.png)",
+    )  # fmt: skip
+    p.add_argument("--split", default="test", choices=("tune", "test", "all"),
+                   help="with --real: the split to report (default test; tune on tune)")  # fmt: skip
+    p.add_argument("--models", nargs="+", default=["uncalibrated-correlated"],
+                   help="with --real: the FTM sensor models (trackfuse.sim.ftm_error)")  # fmt: skip
     p.set_defaults(handler=_run)
 
 
+def _run_real(args: argparse.Namespace) -> int:
+    from trackfuse.experiments import realtraj as rt
+
+    corpus = Path(args.real)
+    if not (corpus / "split.json").is_file():
+        if not rt.DATA.is_dir():
+            raise SystemExit(f"trackfuse experiments association: --real needs {rt.DATA}")
+        rt.build_corpus(corpus, models=args.models)
+    out = Path(args.out)
+    res = rt.evaluate(corpus, out / "real-runs", models=args.models, split=args.split,
+                      overrides=rt.REAL_MATCHER, accepts=rt.CURVE_ACCEPTS)  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "real.json").write_text(json.dumps(res, indent=1) + "\n")
+    (out / "real.md").write_text(rt.results_table(res))
+    rt.plot_curves(res, out / "real_curve.png")
+    print(f"association (real trajectories, {args.split}) -> {out}/real.md")
+    return 0
+
+
 def _run(args: argparse.Namespace) -> int:
+    if args.real:
+        return _run_real(args)
     import torch
 
     torch.set_num_threads(1)

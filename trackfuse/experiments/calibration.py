@@ -49,7 +49,7 @@ WINDOWS_S = (5.0, 10.0, 30.0, 0.0)  # 0: the whole run
 DEFAULT_MOT17 = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "MOT17" / "train"
 
 
-def _parse_seeds(text: str) -> list[int]:
+def parse_seeds(text: str) -> list[int]:
     out: list[int] = []
     for part in text.split(","):
         if "-" in part:
@@ -289,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
     presets = [s for s in args.presets.split(",") if s]
-    seeds = _parse_seeds(args.seeds)
+    seeds = parse_seeds(args.seeds)
     windows = tuple(float(w) for w in args.windows.split(",") if w)
     work, out = Path(args.work), Path(args.out)
     rows: list[dict[str, Any]] = []

@@ -1,11 +1,15 @@
 """`trackfuse experiments predictor`: the paper's protocol on the simulated corpus.
 
     trackfuse experiments predictor --out DIR [--quick] [--train D --val D --test D] [--vifi D]
+                                    [--ray [ADDRESS] [--ray-cpus-per-job N]]
 
 Writes DIR/predictor.md (tables), DIR/predictor.json (every number), DIR/examples.png (example
 predictions). Each trained model is cached as DIR/models/<model>-<variant>-seed<k>.pt and each
 evaluation as DIR/results/<key>.json, so an interrupted protocol continues where it stopped
-(an interrupted training resumes from its checkpoint) and can be completed across runs.
+(an interrupted training resumes from its checkpoint) and can be completed across runs. With
+--ray the trainings run first as Ray tasks, on a local Ray or a cluster
+(trackfuse.experiments.cluster; pip install 'trackfuse[cluster]'), with the same results as
+without it for the same seeds; the tables are then evaluated here.
 
 Tables (metrics on the hidden frames of the test windows; the seen frames are returned as
 given, so all-frame numbers add nothing):
@@ -37,6 +41,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from trackfuse.experiments.cluster import (
+    RaySettings,
+    TrainingJob,
+    require_ray,
+    run_jobs_on_ray,
+    run_training_job,
+)
 from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
 from trackfuse.fill.classic import KalmanInfiller, LinearInfiller
 from trackfuse.io.atomic import atomic_write_text
@@ -44,7 +55,7 @@ from trackfuse.metrics.trajectory import iou_d, mse_t
 from trackfuse.predictor.checkpoint import DIFFUSION_MODELS, load_checkpoint, read_payload
 from trackfuse.predictor.infiller import PredictorInfiller
 from trackfuse.predictor.model import random_mask
-from trackfuse.predictor.train import TrainConfig, train
+from trackfuse.predictor.train import TrainConfig
 from trackfuse.predictor.windows import WindowConfig, Windows, load_windows, synthetic_windows
 
 TABLE1_MODELS = (
@@ -147,6 +158,8 @@ REFERENCE = {
     "kalman": lambda: WithFallback(KalmanInfiller(max_gap_s=1e6), _linear()),
     "pdr": lambda: PdrReference(),
 }
+#: the value of a bare `--ray`: start a local Ray
+LOCAL_RAY = "local"
 MODALITIES = {"w/o mobile": {"use_mobile": False}, "w/o visual": {"use_visual": False}}
 
 
@@ -214,11 +227,27 @@ def _mean_std(rows: list[dict], key: str) -> tuple[float, float]:
     return float(vals.mean()), float(vals.std(ddof=0)) if len(vals) > 1 else 0.0
 
 
+_TRAIN_STATES: dict[tuple, dict] = {}
+
+
+def train_progress(path: Path) -> dict:
+    """How far the training stored in checkpoint `path` got: {"epoch", "bad_epochs",
+    "history"} (read once per version of the file: its inode, size and modification time)."""
+    st = Path(path).stat()
+    key = (str(Path(path).resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+    if key not in _TRAIN_STATES:
+        ts = read_payload(path).get("train_state") or {}
+        _TRAIN_STATES[key] = {"epoch": int(ts.get("epoch", 0)),
+                              "bad_epochs": int(ts.get("bad_epochs", 0)),
+                              "history": json.loads(ts.get("history", "[]"))}  # fmt: skip
+    return _TRAIN_STATES[key]
+
+
 def model_stamp(path: Path) -> str:
     """What identifies one state of a cached model: its epochs and training seconds."""
-    ts = read_payload(path).get("train_state") or {}
-    history = json.loads(ts.get("history", "[]"))
-    return f"epoch {ts.get('epoch', 0)}, {history[-1]['seconds'] if history else 0} s"
+    ts = train_progress(path)
+    history = ts["history"]
+    return f"epoch {ts['epoch']}, {history[-1]['seconds'] if history else 0} s"
 
 
 # ----------------------------------------------------------------------------- runner
@@ -238,32 +267,39 @@ class Runner:
     def model_path(self, name: str, variant: str, seed: int) -> Path:
         return self.out / "models" / f"{name}-{variant}-seed{seed}.pt"
 
-    def trained(self, name: str, variant: str, overrides: dict, seed: int) -> Path:
-        """Train (or reuse / resume the cached) model and return its checkpoint path."""
+    def training_job(
+        self, name: str, variant: str, overrides: dict, seed: int
+    ) -> TrainingJob | None:
+        """The job that trains (or resumes) model `name` / `variant` / `seed` into its cached
+        checkpoint; None when the cached one has finished (its epochs, patience or budget)."""
         path = self.model_path(name, variant, seed)
         cfg = TrainConfig(epochs=self.p.epochs, patience=self.p.patience, batch_size=self.p.batch_size,
                           seed=seed, max_minutes=self.p.max_minutes, group_batches=name == "hivt")  # fmt: skip
         resume = False
         if path.is_file():
-            ts = read_payload(path).get("train_state") or {}
-            history = json.loads(ts.get("history", "[]"))
-            done = (
-                int(ts.get("epoch", 0)) >= cfg.epochs
-                or int(ts.get("bad_epochs", 0)) >= cfg.patience
-            )
+            ts = train_progress(path)
+            history = ts["history"]
+            done = ts["epoch"] >= cfg.epochs or ts["bad_epochs"] >= cfg.patience
             if done or (
                 cfg.max_minutes and history and history[-1]["seconds"] > 60 * cfg.max_minutes
             ):
-                return path
+                return None
             resume = True
-        self.log(f"training {name} {variant} seed {seed}{' (resuming)' if resume else ''}")
         overrides = {"d_model": self.p.d_model, "d_ff": 2 * self.p.d_model, **overrides}
         if name in DIFFUSION_MODELS:
             overrides.setdefault("diffusion_steps", self.p.diffusion_steps)
-        train(name, self.train_w, self.val_w, model_overrides=overrides, cfg=cfg, out=path,
-              resume=resume, progress=self.progress,
-              data_description={"protocol": "trackfuse experiments predictor", "variant": variant})  # fmt: skip
-        return path
+        return TrainingJob(name=name, variant=variant, seed=seed, model_overrides=overrides, cfg=cfg,
+                           path=path, resume=resume, threads=max(1, self.threads),
+                           data_description={"protocol": "trackfuse experiments predictor",
+                                             "variant": variant})  # fmt: skip
+
+    def trained(self, name: str, variant: str, overrides: dict, seed: int) -> Path:
+        """Train (or reuse / resume the cached) model and return its checkpoint path."""
+        job = self.training_job(name, variant, overrides, seed)
+        if job is not None:
+            self.log(f"training {job.label}{' (resuming)' if job.resume else ''}")
+            run_training_job(job, self.train_w, self.val_w, progress=self.progress)
+        return self.model_path(name, variant, seed)
 
     def infiller(self, name: str, path: Path | None, **kw) -> Infiller:  # noqa: ANN003
         if name in REFERENCE:
@@ -301,14 +337,44 @@ class Runner:
         return out
 
 
+def variant_name(label: str) -> str:
+    """The checkpoint name of an ablation row: "w/o PDR base" -> "no-PDRbase"."""
+    return label.replace("w/o ", "no-").replace(" ", "")
+
+
+def protocol_trainings(protocol: Protocol) -> list[tuple[str, str, dict, int]]:
+    """Every training the tables need, as (model, variant, model overrides, seed), in the
+    order `run_protocol` meets them: Table 1's learned models for each seed, then the module
+    and modality ablations of LTrajDiff (seed 0). The sampler table, the fill timing and the
+    example plot reuse LTrajDiff and the Transformer of Table 1, seed 0."""
+    jobs = [(name, "full", {}, s) for name in TABLE1_MODELS if name not in REFERENCE
+            for s in range(protocol.seeds)]  # fmt: skip
+    for variants in (ABLATIONS, MODALITIES):
+        jobs += [("ltrajdiff", variant_name(label), dict(ov), 0) for label, ov in variants.items()]
+    return jobs
+
+
 def run_protocol(out: Path, protocol: Protocol, train_w: Windows, val_w: Windows, test_w: Windows,
-                 *, progress: bool = True, threads: int = 1) -> dict:  # fmt: skip
-    """Run every table; returns the JSON-able summary (also written under `out`)."""
+                 *, progress: bool = True, threads: int = 1,
+                 ray: RaySettings | None = None) -> dict:  # fmt: skip
+    """Run every table; returns the JSON-able summary (also written under `out`).
+
+    With `ray`, every training that is not cached yet runs first as a Ray task
+    (trackfuse.experiments.cluster.run_jobs_on_ray, `ray.cpus_per_job` torch threads each),
+    then the tables are evaluated here from the cached checkpoints. For the same seeds and
+    `ray.cpus_per_job == threads` the weights, and so every number but the timings, are
+    bit-identical to the sequential run's (on the same kind of CPU, with an epoch budget:
+    `max_minutes` stops by the clock).
+    """
     torch.set_num_threads(max(1, threads))
     if len(test_w) > protocol.eval_windows:
         sel = np.random.default_rng(0).choice(len(test_w), protocol.eval_windows, replace=False)
         test_w = test_w[np.sort(sel)]
     r = Runner(out, protocol, train_w, val_w, test_w, progress=progress, threads=threads)
+    if ray is not None:
+        jobs = [j for spec in protocol_trainings(protocol) if (j := r.training_job(*spec))]
+        r.log(f"{len(jobs)} of {len(protocol_trainings(protocol))} trainings to run on Ray")
+        run_jobs_on_ray(jobs, train_w, val_w, ray, progress=progress)
     t = test_w.length
     masks = {"random": fixed_masks(len(test_w), t, "random"),
              "10_of_50": fixed_masks(len(test_w), t, f"{max(1, t // 5)}_of_{t}"),
@@ -336,8 +402,7 @@ def run_protocol(out: Path, protocol: Protocol, train_w: Windows, val_w: Windows
     for table, variants in (("table3", ABLATIONS), ("table4", MODALITIES)):
         rows = {}
         for label, ov in variants.items():
-            variant = label.replace("w/o ", "no-").replace(" ", "")
-            rows[label] = r.eval_model("ltrajdiff", variant, ov, 0, rand)
+            rows[label] = r.eval_model("ltrajdiff", variant_name(label), ov, 0, rand)
         rows["full"] = {"random": full["random"], "1_of_50": full["1_of_50"]}
         summary[table] = {lab: {mk: {k: v[mk][k] for k in ("mse_t", "iou_d", "iou_d_clamped")} for mk in v}
                           for lab, v in rows.items()}  # fmt: skip
@@ -539,6 +604,19 @@ def corpus_windows(
     return train_w, val_w, test_w
 
 
+def ray_settings(args: argparse.Namespace) -> RaySettings | None:
+    """The --ray options as RaySettings (None without --ray); --ray-cpus-per-job defaults to
+    --threads, which keeps the results identical to the sequential run's."""
+    address = getattr(args, "ray", None)
+    if address is None:
+        if getattr(args, "ray_cpus_per_job", 0) or getattr(args, "ray_num_cpus", 0):
+            raise ValueError("--ray-cpus-per-job and --ray-num-cpus need --ray")
+        return None
+    return RaySettings(address=None if address == LOCAL_RAY else address,
+                       cpus_per_job=args.ray_cpus_per_job or max(1, args.threads),
+                       num_cpus=args.ray_num_cpus or None)  # fmt: skip
+
+
 def run_command(args: argparse.Namespace) -> int:
     out = Path(args.out)
     protocol = Protocol.quick() if args.quick else Protocol()
@@ -549,21 +627,19 @@ def run_command(args: argparse.Namespace) -> int:
     for key in ("max_minutes", "d_model", "eval_windows", "batch_size"):
         if getattr(args, key):
             protocol = Protocol(**{**protocol.__dict__, key: getattr(args, key)})
+    ray = ray_settings(args)
+    if ray is not None:
+        try:
+            require_ray()  # before the corpus is simulated
+        except ImportError as exc:
+            print(f"trackfuse experiments: error: {exc}", file=sys.stderr)
+            return 1
     train_w, val_w, test_w = corpus_windows(args, out, args.quick)
-    s = run_protocol(
-        out, protocol, train_w, val_w, test_w, progress=not args.quiet, threads=args.threads
-    )
+    kw = {"progress": not args.quiet, "threads": args.threads, "ray": ray}
+    s = run_protocol(out, protocol, train_w, val_w, test_w, **kw)
     if args.vifi:
         vifi_w = load_windows(args.vifi, WindowConfig())
-        run_protocol(
-            out / "vifi",
-            protocol,
-            train_w,
-            val_w,
-            vifi_w,
-            progress=not args.quiet,
-            threads=args.threads,
-        )
+        run_protocol(out / "vifi", protocol, train_w, val_w, vifi_w, **kw)
     print(f"wrote {out / 'predictor.md'} and {out / 'predictor.json'}")
     print(json.dumps(s["targets"], indent=1))
     return 0
@@ -605,5 +681,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--eval-windows", type=int, default=0, help="test windows evaluated (default 2000)"
     )
     p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const=LOCAL_RAY,
+        default=None,
+        metavar="ADDRESS",
+        help="run the trainings as Ray tasks (pip install 'trackfuse[cluster]'), then evaluate "
+        "here: alone, on a local Ray started on this machine; with ADDRESS (HOST:6379, auto, "
+        "ray://HOST:10001), on that cluster. Windows go to the workers through Ray's object "
+        "store and checkpoints come back into DIR/models, so no shared storage is needed; the "
+        "workers need this trackfuse installed. Same seeds and --ray-cpus-per-job equal to "
+        "--threads: the same numbers as without --ray (timings aside)",
+    )
+    p.add_argument(
+        "--ray-cpus-per-job",
+        type=int,
+        default=0,
+        metavar="N",
+        help="CPUs (and torch threads) per training task (default: --threads)",
+    )
+    p.add_argument(
+        "--ray-num-cpus",
+        type=int,
+        default=0,
+        metavar="N",
+        help="CPUs of the local Ray started by a bare --ray (default: all of this machine's)",
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(handler=run_command)

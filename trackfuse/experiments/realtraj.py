@@ -105,8 +105,10 @@ N_OWNERS = 5
 def _sensor_config():  # noqa: ANN202
     from trackfuse.sim.sensors import SensorConfig
 
-    # FTM noise, NLOS and dropouts come from ftm_error instead
+    # FTM noise, NLOS and dropouts come from ftm_error instead (`build_sequence`): the
+    # simulator's own FTM model is the legacy one, switched off
     return SensorConfig(
+        ftm_model="legacy",
         smooth_s=0.5,
         ftm_sigma_m=0.0,
         ftm_nlos_prob=0.0,
@@ -253,15 +255,19 @@ def build_corpus(
 @contextlib.contextmanager
 def matcher_overrides(overrides: Mapping[str, object]) -> Iterator[None]:
     """Within the block, a PhoneMatcher built without a config gets MatcherConfig(**overrides)
-    (keys "offline.FIELD" go to the `association.offline.OfflineConfig` the pipeline builds)."""
+    (keys "offline.FIELD" go to the `association.offline.OfflineConfig` the pipeline builds,
+    "paths.FIELD" to its `association.phone_paths.PathConfig`)."""
     from trackfuse.association import matcher as M
     from trackfuse.association import offline as O
+    from trackfuse.association import phone_paths as PP
 
     off = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("offline.")}
-    mat = {k: v for k, v in overrides.items() if not k.startswith("offline.")}
+    pth = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("paths.")}
+    mat = {k: v for k, v in overrides.items() if not k.startswith(("offline.", "paths."))}
     cfg = M.MatcherConfig(**mat)  # fails early on a bad field
     O.OfflineConfig(**off)
-    orig, orig_off = M.PhoneMatcher.__init__, O.OfflineConfig
+    PP.PathConfig(**pth)
+    orig, orig_off, orig_path = M.PhoneMatcher.__init__, O.OfflineConfig, PP.PathConfig
 
     def init(self, config=None, **kw):  # noqa: ANN001, ANN003, ANN202
         orig(self, config if config is not None else cfg, **kw)
@@ -271,13 +277,20 @@ def matcher_overrides(overrides: Mapping[str, object]) -> Iterator[None]:
 
     if mat:
         M.PhoneMatcher.__init__ = init  # type: ignore[method-assign]
+
+    def path_config(**kw):  # noqa: ANN003, ANN202
+        return orig_path(**{**pth, **kw})
+
     if off:
         O.OfflineConfig = offline_config  # type: ignore[assignment,misc]
+    if pth:
+        PP.PathConfig = path_config  # type: ignore[assignment,misc]
     try:
         yield
     finally:
         M.PhoneMatcher.__init__ = orig  # type: ignore[method-assign]
         O.OfflineConfig = orig_off  # type: ignore[misc]
+        PP.PathConfig = orig_path  # type: ignore[misc]
 
 
 def _owner_metrics(seq_dir: Path, tracks_dir: Path) -> dict[str, float]:
@@ -300,6 +313,12 @@ def _owner_metrics(seq_dir: Path, tracks_dir: Path) -> dict[str, float]:
 
 
 CALIBRATE = "auto"  # the tracker's self-calibration (`--calibrate`)
+#: the matcher settings for phones that may be uncalibrated (the online matcher's FTM offset
+#: interval and depth std growth; chosen on TUNE), used by `trackfuse experiments association
+#: --real` unless overridden
+REAL_MATCHER: dict[str, object] = {"ftm_offset_range_m": [-0.3, 3.0], "depth_rel_std_per_m": 0.005}
+#: the IDP-vs-coverage curve's PathConfig.accept values (the default 0.8 is the main run)
+CURVE_ACCEPTS: tuple[float, ...] = (0.5, 0.7, 0.9, 0.95)
 
 
 def run_one(seq_dir: Path, out_dir: Path, *, phones: bool = True) -> dict[str, float]:
@@ -315,8 +334,45 @@ def run_one(seq_dir: Path, out_dir: Path, *, phones: bool = True) -> dict[str, f
     return res
 
 
+def curve_one(
+    seq_dir: Path, out_dir: Path, accepts: Sequence[float]
+) -> tuple[dict[str, float], dict[float, dict[str, float]]]:
+    """Track one sequence end to end with phones once, then re-decide the phones (and the
+    stitching) at each `PathConfig.accept` in `accepts` (`Pipeline.finish` again); returns
+    (the default operating point's metrics, {accept: metrics}). Outputs go to out_dir (the
+    default) and out_dir/accept-A/."""
+    from trackfuse.association import phone_paths as PP
+    from trackfuse.io.datasets import Sequence as Seq
+    from trackfuse.io.datasets import write_tracks
+    from trackfuse.run import build_pipeline, run_sequence
+
+    t0 = time.perf_counter()
+    seq = Seq.open(seq_dir)
+    try:
+        pipe = build_pipeline(seq, detector="file", phones=True, calibrate=CALIBRATE)
+        tracks = run_sequence(pipe, seq)
+        write_tracks(out_dir, tracks, seq.info.image_size)
+        res = score_one(seq_dir, out_dir)
+        res["seconds"] = time.perf_counter() - t0
+        curve: dict[float, dict[str, float]] = {}
+        base = PP.PathConfig
+        for a in accepts:
+            PP.PathConfig = lambda _a=a, **kw: base(**{**kw, "accept": _a})  # type: ignore[assignment,misc]
+            try:
+                tr = pipe.finish()
+            finally:
+                PP.PathConfig = base  # type: ignore[misc]
+            d = out_dir / f"accept-{a:g}"
+            write_tracks(d, tr, seq.info.image_size)
+            curve[float(a)] = score_one(seq_dir, d)
+    finally:
+        seq.close()
+    return res, curve
+
+
 _KEYS = ("IDF1", "IDSW", "HOTA", "MOTA", "phone_IDP", "owner_phone_recall",
-         "phone_assigned_track_frames", "phone_correct_track_frames", "phone_owner_frames")  # fmt: skip
+         "owner_phone_recall_tracked", "phone_assigned_track_frames",
+         "phone_correct_track_frames", "phone_owner_frames", "phone_owner_frames_tracked")  # fmt: skip
 
 
 def score_one(seq_dir: Path, out_dir: Path) -> dict[str, float]:
@@ -338,21 +394,30 @@ def evaluate(
     camera_only: bool = True,
     overrides: Mapping[str, object] | None = None,
     names: Sequence[str] | None = None,
+    accepts: Sequence[float] = (),
 ) -> dict:
     """Track and evaluate `split` ("tune", "test" or "all") of a built corpus; write
-    RUN/results.json and RUN/results.md and return the results."""
+    RUN/results.json and RUN/results.md and return the results. With `accepts`, also the
+    IDP-vs-coverage curve over those `PathConfig.accept` values (results["curves"])."""
     corpus, run = Path(corpus), Path(run)
     sel = names or {"tune": TUNE, "test": TEST, "all": tuple(SEQUENCES)}[split]
     results: dict = {"split": split, "overrides": dict(overrides or {}), "models": {}}
+    if accepts:
+        results["curves"] = {}
     with matcher_overrides(overrides or {}):
         for model in models:
             per = results["models"].setdefault(model, {})
             for n in sel:
                 sd = corpus / model / n
-                if sd.is_dir():
+                if not sd.is_dir():
+                    continue
+                if accepts:
+                    per[n], cv = curve_one(sd, run / model / n, accepts)
+                    results["curves"].setdefault(model, {})[n] = {str(a): v for a, v in cv.items()}
+                else:
                     per[n] = run_one(sd, run / model / n)
-                    print(model, n, json.dumps({k: round(v, 3) for k, v in per[n].items()}),
-                          flush=True)  # fmt: skip
+                print(model, n, json.dumps({k: round(v, 3) for k, v in per[n].items()}),
+                      flush=True)  # fmt: skip
     if camera_only:
         per = results["camera_only"] = {}
         for n in sel:
@@ -400,8 +465,10 @@ def summarize(per: Mapping[str, Mapping[str, float]]) -> dict[str, float]:
     o = sum(r.get("phone_owner_frames", r.get("owner_frames", 0.0)) for r in per.values())
     oc = sum(r.get("phone_owner_frames", 0.0) * np.nan_to_num(r.get("owner_phone_recall", 0.0))
              for r in per.values())  # fmt: skip
+    ot = sum(r.get("phone_owner_frames_tracked", 0.0) for r in per.values())
     out["pooled_IDP"] = c / a if a else float("nan")
     out["pooled_coverage"] = oc / o if o else float("nan")
+    out["pooled_coverage_tracked"] = oc / ot if ot else float("nan")
     idp = [float(r.get("phone_IDP", 0.0)) if np.isfinite(r.get("phone_IDP", np.nan)) else 0.0
            for r in per.values()]  # fmt: skip
     out["min_IDP"] = float(min(idp)) if idp else float("nan")
@@ -432,9 +499,65 @@ def results_table(results: Mapping) -> str:
         if np.isfinite(s["pooled_IDP"]):
             lines.append(
                 f"| {model} | pooled: IDP {s['pooled_IDP']:.3f}, coverage "
-                f"{s['pooled_coverage']:.3f} | | | | | |"
+                f"{s['pooled_coverage']:.3f} (of tracked owner frames "
+                f"{s['pooled_coverage_tracked']:.3f}) | | | | | |"
             )
+    for model, per_seq in results.get("curves", {}).items():
+        lines += ["", f"IDP against owner coverage, {model} (pooled over the split; "
+                  "PathConfig.accept from high coverage to high precision):", "",
+                  "| accept | phone IDP | owner coverage | of tracked owner frames | "
+                  "min IDP over sequences |", "|---:|---:|---:|---:|---:|"]  # fmt: skip
+        for a, s in curve_summary(per_seq).items():
+            lines.append(f"| {a:g} | {s['pooled_IDP']:.3f} | {s['pooled_coverage']:.3f} | "
+                         f"{s['pooled_coverage_tracked']:.3f} | {s['min_IDP']:.3f} |")  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+def curve_summary(per_seq: Mapping[str, Mapping[str, Mapping[str, float]]]) -> dict[float, dict]:
+    """{accept: `summarize` over sequences} from results["curves"][model]."""
+    accepts = sorted({float(a) for cv in per_seq.values() for a in cv})
+    return {a: summarize({n: cv[str(a)] for n, cv in per_seq.items() if str(a) in cv})
+            for a in accepts}  # fmt: skip
+
+
+def plot_curves(
+    results: Mapping, path: str | Path, *, target: tuple[float, float] = (0.6, 0.85)
+) -> Path:
+    """IDP against owner coverage (one line per sensor model, PathConfig.accept at each
+    point; the default operating point filled) with the target corner; PNG at `path`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from trackfuse.association.phone_paths import PathConfig
+
+    fig, ax = plt.subplots(figsize=(5.2, 4.0))
+    default = PathConfig().accept
+    for model, per_seq in results.get("curves", {}).items():
+        cs = curve_summary(per_seq)
+        main = summarize(results["models"][model])
+        pts = sorted([(a, s["pooled_coverage"], s["pooled_IDP"]) for a, s in cs.items()]
+                     + [(default, main["pooled_coverage"], main["pooled_IDP"])])  # fmt: skip
+        (ln,) = ax.plot([p[1] for p in pts], [p[2] for p in pts], "o-", ms=4, label=model)
+        ax.plot(main["pooled_coverage"], main["pooled_IDP"], "o", ms=9, color=ln.get_color())
+        for a, x, y in pts:
+            ax.annotate(f"{a:g}", (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7)
+    ax.axvline(target[0], color="grey", lw=0.8, ls="--")
+    ax.axhline(target[1], color="grey", lw=0.8, ls="--")
+    ax.fill_between([target[0], 1.0], target[1], 1.0, color="green", alpha=0.07, label="target")
+    ax.set_xlim(0.0, 1.0)
+    ax.set_ylim(0.0, 1.02)
+    ax.set_xlabel("owner coverage (owner frames carrying their phone)")
+    ax.set_ylabel("phone IDP")
+    ax.set_title(f"real-trajectory corpus, {results.get('split', '')} split", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def _parse_value(v: str) -> object:
@@ -464,6 +587,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--rescore", metavar="RUN", help="re-evaluate an earlier RUN's outputs")
     p.add_argument("--matcher", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument(
+        "--curve",
+        nargs="*",
+        type=float,
+        default=[],
+        metavar="ACCEPT",
+        help="also the IDP-vs-coverage curve at these PathConfig.accept values",
+    )
     a = p.parse_args(argv)
     out = Path(a.out)
     global CALIBRATE
@@ -478,7 +609,7 @@ def main(argv: list[str] | None = None) -> int:
         res = evaluate(out, a.evaluate, models=a.models, split=a.split,
                        camera_only=not a.no_camera_only,
                        overrides={k: _parse_value(v) for k, v in ov.items()},
-                       names=a.sequences)  # fmt: skip
+                       names=a.sequences, accepts=a.curve)  # fmt: skip
         print(results_table(res))
     return 0
 

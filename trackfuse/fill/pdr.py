@@ -91,7 +91,7 @@ B8 = NDArray[np.bool_]
 #: Camera-frame depth below which a point counts as behind the camera (metres).
 
 # Method codes in `PhoneBridgeInfiller.last_methods`-style diagnostics (see `fill_with_methods`).
-SEEN, NONE, LINEAR, BRIDGE, EXTRAPOLATE = 0, -1, 1, 2, 3
+SEEN, NONE, LINEAR, BRIDGE, EXTRAPOLATE, HEADING = 0, -1, 1, 2, 3, 4
 
 
 def _row_nanmedian(a: F64) -> F64:
@@ -133,6 +133,21 @@ def _fill_rows(x: F64, times: F64, usable: B8, edge: str) -> F64:
             filled = np.where((tt < t_ok[0]) | (tt > t_ok[-1]), 0.0, filled)
         out[i] = filled
     return out
+
+
+def _put(
+    out: NDArray, method: NDArray, rows: NDArray, idx: NDArray, sel: NDArray, boxes: NDArray,
+    reverse_len: int | None, code: int,
+) -> None:  # fmt: skip
+    """Write boxes[sel] into out (B, T, ...) at the selected (row, column) pairs of rows (R,)
+    x idx (..., C) and mark them `code` in method; columns counted from the end of a window of
+    `reverse_len` frames when given (a backward pass)."""
+    rr = np.broadcast_to(rows[:, None], sel.shape)[sel]
+    cc = np.broadcast_to(idx, sel.shape)[sel]
+    if reverse_len is not None:
+        cc = reverse_len - 1 - cc
+    out[rr, cc] = boxes[sel]
+    method[rr, cc] = code
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -204,6 +219,11 @@ class PhoneBridgeInfiller(Infiller):
             simulated error), because the simulated phones are cleaner than real ones
             (measured: docs/results.md).
         person_height_m: a typical person height, to convert metres to pixels for the spread.
+        heading_speed_mps: dead reckoning along a calibrated heading (`fill_with_heading`)
+            walks at this speed while the phone's gait energy says its owner walks (0 while
+            standing; constant without gait data): one seen box gives no speed.
+        heading_max_s: how far past an end `fill_with_heading` reaches (seconds).
+        heading_spread_mps: its ground standard deviation growth, metres per second.
         fallback: what fills the spans the phone cannot (no phone matched, a failed check):
             "linear" (interpolation, and extrapolation up to `max_extrapolate_s`) or
             "kalman" (RTS smoothing inside gaps, which follows the speed at both ends; linear
@@ -237,6 +257,9 @@ class PhoneBridgeInfiller(Infiller):
     uncalibrated_yaw_sign: int = 0
     spread_mps: tuple[float, float, float] = (0.1, 0.15, 0.3)
     person_height_m: float = bounded(1.7, 0.1, 3.0)
+    heading_speed_mps: float = bounded(1.3, 0.0, 10.0)
+    heading_max_s: float = bounded(10.0, 0.0, 1e6)
+    heading_spread_mps: float = bounded(0.3, 0.0, 100.0)
     fallback: str = "linear"
 
     def __post_init__(self) -> None:
@@ -290,6 +313,78 @@ class PhoneBridgeInfiller(Infiller):
         spread = self._spread(out, method, eff)
         return out, spread, method
 
+    def fill_with_heading(
+        self, batch: InfillBatch, bearing_deg: NDArray[np.float64]
+    ) -> tuple[F64, F64, NDArray[np.int8]]:
+        """`fill_with_methods`, then dead reckoning along a calibrated heading for the hidden
+        frames past a window's ends that the phone's own fit could not fill (method linear or
+        none there: e.g. a single seen box, which gives no direction of walking): from the
+        nearest seen box, along `bearing_deg`, at `heading_speed_mps` while the gait energy
+        says walking, up to `heading_max_s`; method code HEADING (4).
+
+        Args:
+            batch: as `fill`.
+            bearing_deg: (B, T) direction of walking on the camera's ground plane, degrees
+                clockwise from the optical axis (trackfuse.heading: the phone's compass
+                heading minus its calibrated offset, `HeadingCalibration.direction`), NaN
+                where unknown (those frames keep the other fill).
+        Returns:
+            layouts (B, T, 5), spread (B, T, 5), method (B, T) int8.
+        """
+        bear = np.asarray(bearing_deg, np.float64)
+        if bear.shape != batch.shape:
+            raise ValueError(f"bearing_deg must have shape {batch.shape}, got {bear.shape}")
+        out, spread, method = self.fill_with_methods(batch)
+        cam = self.camera
+        if cam is None or cam.height_m is None or not np.isfinite(bear).any():
+            return out, spread, method
+        seen = batch.mask & batch.valid & np.isfinite(batch.layouts[..., :4]).all(axis=2)
+        geo = _ground_geometry(batch.layouts, seen, cam, self.max_range_m)
+        walking = np.ones(batch.shape)
+        if batch.phone is not None and batch.phone.shape[2] >= N_IMU:
+            dts = np.diff(batch.times, axis=1)
+            dt = float(np.median(dts[dts > 0])) if (dts > 0).any() else 0.1
+            win = max(1, int(round(self.gait_window_s / dt)))
+            bounce = vertical_acceleration(batch.phone[..., :N_IMU]) ** 2
+            energy = np.sqrt(rolling_nanmean(bounce, win))
+            walking = np.where(np.isfinite(energy), energy > self.stand_energy_mps2, 1.0)
+        b_rad = np.radians(bear)
+        vel = self.heading_speed_mps * walking * (np.sin(b_rad) + 1j * np.cos(b_rad))  # x + i z
+        tt = batch.times
+        for reverse in (False, True):
+            fl = (lambda x: x[:, ::-1]) if reverse else (lambda x: x)
+            ok_g, g = fl(geo["ok"]), fl(geo["g"])
+            t_f = -fl(tt) if reverse else tt
+            v = fl(vel) * (-1.0 if reverse else 1.0)  # walking backwards in time
+            m, valid = fl(method), fl(batch.valid)
+            bt, tlen = g.shape
+            idx = np.arange(tlen)[None]
+            last = np.where(ok_g, idx, -1).max(axis=1)
+            rows = np.flatnonzero(last >= 0)
+            if not len(rows):
+                continue
+            la = last[rows]
+            ts = t_f[rows] - t_f[rows, la][:, None]
+            dts = np.diff(t_f[rows], axis=1)
+            vv = np.where(np.isfinite(v[rows, 1:]), v[rows, 1:], np.nan)
+            step = np.where(idx[:, 1:] > la[:, None], vv * dts, 0.0)
+            path = g[rows, la][:, None] + np.concatenate(
+                [np.zeros((len(rows), 1), complex), np.cumsum(step, axis=1)], axis=1
+            )
+            size = [np.broadcast_to(fl(geo[n])[rows, la][:, None], path.shape)
+                    for n in ("height", "width", "ratio")]  # fmt: skip
+            boxes = self._project(path.real, path.imag, *size, cam)
+            sel = (
+                valid[rows] & (idx > la[:, None]) & np.isin(m[rows], (LINEAR, NONE))
+                & (ts <= self.heading_max_s + 1e-9) & np.isfinite(boxes).all(-1)
+            )  # fmt: skip
+            if not sel.any():
+                continue
+            _put(out, method, rows, idx, sel, boxes, tlen if reverse else None, HEADING)
+        eff = _seconds_from_seen(tt, seen)
+        spread = self._spread(out, method, eff)
+        return out, spread, method
+
     # ------------------------------------------------------------------------- preparation
     def _prepare(self, batch: InfillBatch, seen: B8, cam: CameraModel) -> dict | None:
         """Per-frame ground geometry and phone signals, (B, T) arrays."""
@@ -299,15 +394,8 @@ class PhoneBridgeInfiller(Infiller):
             return None
         imu = phone[..., :N_IMU]
         # 1. Ground geometry of the seen boxes: foot point, metric height and width.
-        foot_v = lay[..., 1] + lay[..., 3] / 2.0
-        gx, gz, _ = foot_to_ground(lay[..., 0], foot_v, cam)
-        height = height_above_ground(lay[..., 1] - lay[..., 3] / 2.0, gz, cam)
-        _, _, zmid = ground_to_image(gx, gz, height / 2.0, cam)
-        width = lay[..., 2] * zmid / cam.fx
-        geo = seen & np.isfinite(gx) & np.isfinite(gz) & np.isfinite(zmid) & (height > 0)
-        geo &= np.hypot(gx, gz) <= self.max_range_m
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ratio = np.where(np.isfinite(lay[..., 4]) & (lay[..., 4] > 0), lay[..., 4] / zmid, 1.0)
+        gg = _ground_geometry(lay, seen, cam, self.max_range_m)
+        geo, height, width, ratio = gg["ok"], gg["height"], gg["width"], gg["ratio"]
         # 2. Phone: yaw rate about up (rad/s) and the gait speed profile.
         rate = yaw_rate(imu)
         rate_bad = batch.valid & (np.abs(np.nan_to_num(rate)) > self.max_yaw_rate_rps)
@@ -341,7 +429,7 @@ class PhoneBridgeInfiller(Infiller):
             # Rows without gait data keep a constant profile.
             speed_prof = np.where(np.isfinite(prof), prof, 1.0)
         return {
-            "seen": seen, "geo": geo, "g": gx + 1j * gz, "height": height, "width": width,
+            "seen": seen, "geo": geo, "g": gg["g"], "height": height, "width": width,
             "ratio": ratio, "rate_ok": rate_ok, "rate_bad": rate_bad, "psi": psi, "prof": speed_prof,
         }  # fmt: skip
 
@@ -606,12 +694,7 @@ class PhoneBridgeInfiller(Infiller):
         sel = ahead & ok[:, None] & np.isfinite(boxes).all(-1)
         if not sel.any():
             return
-        rr = np.broadcast_to(rows[:, None], sel.shape)[sel]
-        cc = np.broadcast_to(idx, sel.shape)[sel]
-        if reverse:
-            cc = t - 1 - cc
-        out[rr, cc] = boxes[sel]
-        method[rr, cc] = EXTRAPOLATE
+        _put(out, method, rows, idx, sel, boxes, t if reverse else None, EXTRAPOLATE)
 
     def _history_sign(self, psi: F64, prof: F64, ts: F64, g: NDArray, use: B8) -> F64:
         """Yaw sign per row from the window's whole seen history: the path G0 + c P fitted
@@ -642,8 +725,8 @@ class PhoneBridgeInfiller(Infiller):
     # ------------------------------------------------------------------------------ spread
     def _spread(self, out: F64, method: NDArray, eff: F64) -> F64:
         rate = np.select(
-            [method == BRIDGE, method == EXTRAPOLATE, method == LINEAR],
-            list(self.spread_mps),
+            [method == BRIDGE, method == EXTRAPOLATE, method == LINEAR, method == HEADING],
+            [*self.spread_mps, self.heading_spread_mps],
             default=np.nan,
         )
         sigma_m = rate * eff
@@ -659,6 +742,22 @@ class PhoneBridgeInfiller(Infiller):
         spread[method == SEEN] = 0.0
         spread[method == NONE] = np.nan
         return spread
+
+
+def _ground_geometry(lay: F64, seen: B8, cam: CameraModel, max_range_m: float) -> dict:
+    """Ground geometry of boxes (B, T, 5): foot positions g (B, T) complex x + i z metres,
+    metric height and width, measured/geometric depth ratio, and ok (B, T): seen with all of
+    them known, within `max_range_m`."""
+    foot_v = lay[..., 1] + lay[..., 3] / 2.0
+    gx, gz, _ = foot_to_ground(lay[..., 0], foot_v, cam)
+    height = height_above_ground(lay[..., 1] - lay[..., 3] / 2.0, gz, cam)
+    _, _, zmid = ground_to_image(gx, gz, height / 2.0, cam)
+    width = lay[..., 2] * zmid / cam.fx
+    ok = seen & np.isfinite(gx) & np.isfinite(gz) & np.isfinite(zmid) & (height > 0)
+    ok &= np.hypot(gx, gz) <= max_range_m
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.where(np.isfinite(lay[..., 4]) & (lay[..., 4] > 0), lay[..., 4] / zmid, 1.0)
+    return {"g": gx + 1j * gz, "height": height, "width": width, "ratio": ratio, "ok": ok}
 
 
 def _fit(shape: NDArray, g: NDArray, weight: F64) -> tuple[NDArray, NDArray, F64]:

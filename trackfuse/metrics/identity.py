@@ -12,7 +12,9 @@ phone's owner is that gt id.
 - IDP (ViTag): correct track-frames / track-frames with a phone. A phone on a track-frame that
   matches no gt (a false-positive box) counts as assigned and not correct.
 - owner_phone_recall: over the frames in which a phone owner's gt box is evaluated, the
-  fraction in which the gt is matched to a track that carries the owner's phone.
+  fraction in which the gt is matched to a track that carries the owner's phone (owner
+  coverage); owner_phone_recall_tracked: the same over the owner frames matched to any track
+  (the matcher's share: an owner the tracker does not see cannot carry a phone).
 - time to first correct phone: per track matched at least once to an owner's gt, seconds from
   the track's first frame to its first frame with the correct phone; tracks that never get it
   are counted (phone_never_correct_tracks) and left out of the mean and median.
@@ -38,6 +40,7 @@ class IdentityCounts:
     correct: int = 0
     owner_frames: int = 0
     owner_frames_correct: int = 0
+    owner_frames_tracked: int = 0
     tracks_with_owner: int = 0
     never_correct: int = 0
     times_s: tuple[float, ...] = field(default_factory=tuple)
@@ -48,6 +51,7 @@ class IdentityCounts:
             correct=self.correct + other.correct,
             owner_frames=self.owner_frames + other.owner_frames,
             owner_frames_correct=self.owner_frames_correct + other.owner_frames_correct,
+            owner_frames_tracked=self.owner_frames_tracked + other.owner_frames_tracked,
             tracks_with_owner=self.tracks_with_owner + other.tracks_with_owner,
             never_correct=self.never_correct + other.never_correct,
             times_s=self.times_s + other.times_s,
@@ -63,11 +67,17 @@ class IdentityCounts:
             "owner_phone_recall": (
                 self.owner_frames_correct / self.owner_frames if self.owner_frames else nan
             ),
+            "owner_phone_recall_tracked": (
+                self.owner_frames_correct / self.owner_frames_tracked
+                if self.owner_frames_tracked
+                else nan
+            ),
             "phone_time_to_correct_mean_s": float(t.mean()) if t.size else nan,
             "phone_time_to_correct_median_s": float(np.median(t)) if t.size else nan,
             "phone_assigned_track_frames": int(self.assigned),
             "phone_correct_track_frames": int(self.correct),
             "phone_owner_frames": int(self.owner_frames),
+            "phone_owner_frames_tracked": int(self.owner_frames_tracked),
             "phone_tracks_with_owner": int(self.tracks_with_owner),
             "phone_never_correct_tracks": int(self.never_correct),
         }
@@ -130,6 +140,8 @@ def phone_identity(
     good_keys = np.unique(f[correct] * gspan + matched_gt[correct])
     owner_keys = of[is_owner] * gspan + oi[is_owner]
     owner_correct = int(np.isin(owner_keys, good_keys).sum())
+    tracked_keys = np.unique(matches.frames * gspan + matches.gt_ids)
+    owner_tracked = int(np.isin(owner_keys, tracked_keys).sum())
 
     # time from a track's first frame to its first correct phone
     times: list[float] = []
@@ -153,6 +165,7 @@ def phone_identity(
         correct=int(correct.sum()),
         owner_frames=int(is_owner.sum()),
         owner_frames_correct=owner_correct,
+        owner_frames_tracked=owner_tracked,
         tracks_with_owner=tracks_with_owner,
         never_correct=never,
         times_s=tuple(times),

@@ -16,6 +16,10 @@ uniform in [-180, 180) from a generator seeded by the scene seed alone, so the r
 scene is the same scene): the simulated cameras all look along world +y, so without it the
 compass heading tells the direction of walking in the image, which no real recording
 promises (a model that reads it fails on other cameras).
+
+`ftm_model`: the phones' FTM error model (`trackfuse.sim.sensors.FTM_MODEL_NAMES`; default
+the simulator's, "correlated"); sim.json records it, so a folder simulated with another model
+is rewritten (a sim.json from before the choice existed counts as "legacy").
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from tqdm import tqdm
 
 from trackfuse.io.atomic import atomic_write_text
 from trackfuse.sim.scene import DEFAULT_FRAMES, SimConfig, simulate_scene, write_scene
+from trackfuse.sim.sensors import DEFAULT_FTM_MODEL, FTM_MODEL_NAMES
 from trackfuse.sim.world import PRESETS
 
 SPLIT_SEED_BASE: dict[str, int] = {"train": 0, "val": 1_000_000, "test": 2_000_000}
@@ -52,7 +57,13 @@ def north_offset_deg(seed: int) -> float:
 
 
 def _complete(
-    folder: Path, preset: str, seed: int, frames: int | None, video: bool, north: float = 0.0
+    folder: Path,
+    preset: str,
+    seed: int,
+    frames: int | None,
+    video: bool,
+    north: float = 0.0,
+    ftm_model: str = DEFAULT_FTM_MODEL,
 ) -> bool:
     """Whether `folder` already holds this exact scene (sim.json is written last)."""
     try:
@@ -63,6 +74,7 @@ def _complete(
     same = (meta.get("preset"), meta.get("seed"), meta.get("frames")) == (preset, seed, want)
     sensors = meta.get("config", {}).get("sensors", {})
     same = same and float(sensors.get("north_offset_deg", 0.0)) == north
+    same = same and sensors.get("ftm_model", "legacy") == ftm_model
     return same and (not video or (folder / "video.mp4").is_file())
 
 
@@ -76,6 +88,7 @@ def simulate_corpus(
     presets: Sequence[str] | None = None,
     progress: bool = True,
     random_north: bool = False,
+    ftm_model: str = DEFAULT_FTM_MODEL,
 ) -> list[Path]:
     """Write n scenes of one split under out/<split>/; returns their folders.
 
@@ -85,6 +98,7 @@ def simulate_corpus(
         presets: presets to cycle through (default all).
         progress: a tqdm bar over scenes.
         random_north: a north per scene for the phones' compass (module docstring).
+        ftm_model: the phones' FTM error model, one of `FTM_MODEL_NAMES`.
     """
     chosen = tuple(PRESETS if presets is None else presets)
     if not chosen:
@@ -92,6 +106,10 @@ def simulate_corpus(
     for p in chosen:
         if p not in PRESETS:
             raise ValueError(f"unknown preset {p!r}; expected one of {list(PRESETS)}")
+    if ftm_model not in FTM_MODEL_NAMES:
+        raise ValueError(
+            f"unknown FTM model {ftm_model!r}; expected one of {list(FTM_MODEL_NAMES)}"
+        )
     seeds = corpus_seeds(split, n)
     root = Path(out) / split
     root.mkdir(parents=True, exist_ok=True)
@@ -101,17 +119,16 @@ def simulate_corpus(
         preset = chosen[i % len(chosen)]
         folder = root / f"{preset}-{seed:07d}"
         north = north_offset_deg(seed) if random_north else 0.0
-        if not _complete(folder, preset, seed, frames, video, north):
-            config = None
-            if random_north:
-                base = SimConfig()
-                config = replace(base, sensors=replace(base.sensors, north_offset_deg=north))
+        if not _complete(folder, preset, seed, frames, video, north, ftm_model):
+            base = SimConfig()
+            sensors = replace(base.sensors, north_offset_deg=north, ftm_model=ftm_model)
+            config = replace(base, sensors=sensors)
             scene = simulate_scene(preset, seed, frames, render=video, config=config)
             write_scene(scene, folder, video=video)
         folders.append(folder)
         entries.append({"folder": folder.name, "preset": preset, "seed": seed,
                         "north_offset_deg": north})  # fmt: skip
     index = {"split": split, "frames": frames, "video": video, "random_north": random_north,
-             "scenes": entries}  # fmt: skip
+             "ftm_model": ftm_model, "scenes": entries}  # fmt: skip
     atomic_write_text(root / "corpus.json", json.dumps(index, indent=1) + "\n")
     return folders

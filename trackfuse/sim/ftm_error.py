@@ -1,6 +1,8 @@
 """An FTM (Wi-Fi round-trip-time) ranging error model fitted to real Android readings, and a
 camera depth error that grows with distance: the sensor models of the real-trajectory corpus
-(`trackfuse.experiments.realtraj`), independent of the simulator's own (`sensors.py`).
+(`trackfuse.experiments.realtraj`) and, by default, of the simulator
+(`trackfuse.sim.sensors.SensorConfig.ftm_model`, default "correlated"; its older iid model is
+"legacy").
 
 FTM range = true range + offset + multipath(t) + nlos(t) + white + outliers, where
 - offset: a constant of the phone (Android phones need a per-device calibration that most
@@ -242,8 +244,10 @@ def with_ftm_error(
 ) -> object:
     """A `trackfuse.sim.sensors.PhoneSignals` whose FTM readings are replaced by this model's
     (from its `true_range` at its reading times; dropped readings are removed from every Wi-Fi
-    channel). The timestamps keep the phone's clock offset. Synthesise the input with
-    zero FTM noise, NLOS and dropout in the simulator's model, so only this one applies."""
+    channel). The timestamps keep the phone's clock offset. Synthesise the input with the
+    simulator's `SensorConfig(ftm_model="legacy")` and zero FTM noise, NLOS and dropout, so
+    only this model applies (the simulator can also apply a model itself:
+    `SensorConfig.ftm_model`)."""
     t_true = np.asarray(signals.wifi_t, dtype=np.float64) + float(signals.clock_offset_s)
     order = np.argsort(t_true, kind="stable")
     err = ftm_error(t_true[order], np.asarray(signals.true_range)[order], rng, config,

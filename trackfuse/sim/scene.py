@@ -15,7 +15,10 @@ Written files (all through trackfuse.io.datasets' atomic writers):
   centre, also for fully hidden people.
 - det/det.txt with the 11th (depth) column, from trackfuse.sim.detections.
 - phones/imu.csv, wifi.csv, owners.csv from trackfuse.sim.sensors (timestamps shifted by
-  each phone's clock error; sim.json records the corrections).
+  each phone's clock error; sim.json records the corrections). The FTM readings come from
+  `config.sensors.ftm_model` (default "correlated", the error model fitted to real phones;
+  "legacy" for the simulator's older iid model), with NLOS driven by the ray-cast line of
+  sight camera -> phone (`GroundTruthFrames.los_blocked`); sim.json's config records it.
 - sim.json: the simulator's metadata (not part of the sequence format): preset, seed, camera
   trajectory, occluders, people, per-phone clock_offset_s (camera time = file t +
   clock_offset_s, trackfuse.io.phones' convention), holding pose and step frequency, and the

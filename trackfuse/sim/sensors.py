@@ -31,13 +31,27 @@ IMU model
   `north_offset_deg` (counter-clockwise seen from above; default 0: the world's north).
 
 Wi-Fi model (receiver at the camera, measurements at `ftm_rate_hz` with timing jitter)
-- FTM range = true 3-D range (receiver height vs phone height) + N(0, ftm_sigma_m) + a
-  positive non-line-of-sight bias (exponential, mean `ftm_nlos_bias_m`) with probability
-  `ftm_nlos_prob`, or `ftm_nlos_prob_blocked` while an occluder blocks the line of sight.
-  Readings drop out independently (`ftm_dropout_prob`) and in outages (`ftm_outage_prob`
-  per reading, mean `ftm_outage_s`); a dropped reading is an absent row.
-- ftm_std is the reported 1-sigma of the range: ftm_sigma_m times the spread of a burst of
-  `ftm_burst_size` one-shot measurements (chi distribution), inflated 1.5-3x for NLOS.
+- The FTM error model is `ftm_model` (`FTM_MODEL_NAMES`), default "correlated":
+  - "calibrated-iid", "correlated", "uncalibrated-correlated", "uncalibrated-harsh": the
+    models of `trackfuse.sim.ftm_error` (`FTM_MODELS`), fitted to real Android RTT readings
+    and shared with the real-trajectory corpus: a slowly varying multipath bias (0.5 m, 1.4 s
+    correlation time) plus white noise (0.25 m), NLOS episodes lasting seconds (starting 10x
+    more often while an occluder blocks the line of sight), about 1 % outliers, dropouts and
+    outages, a reported std that is not the real spread (2.5x the white noise), and for the
+    uncalibrated models a constant per-phone offset (1.5-2.5 m, or 1-3.5 m). `ftm_error` (an
+    `FtmErrorConfig`) replaces the named model's parameters. The legacy model's random draws
+    are still made, so one seed gives the same IMU, RSSI and clock under every model: only
+    the FTM readings (and which of them are dropped) differ.
+  - "legacy" (the simulator's model before issue 14, byte-identical output for a seed):
+    FTM range = true 3-D range (receiver height vs phone height) + N(0, ftm_sigma_m) + a
+    positive non-line-of-sight bias (exponential, mean `ftm_nlos_bias_m`) with probability
+    `ftm_nlos_prob`, or `ftm_nlos_prob_blocked` while an occluder blocks the line of sight,
+    independently per reading. Readings drop out independently (`ftm_dropout_prob`) and in
+    outages (`ftm_outage_prob` per reading, mean `ftm_outage_s`); ftm_std is ftm_sigma_m
+    times the spread of a burst of `ftm_burst_size` one-shot measurements (chi
+    distribution), inflated 1.5-3x for NLOS. These fields (`LEGACY_FTM_FIELDS`) apply to
+    "legacy" only; setting one under another model is refused.
+  A dropped reading is an absent row.
 - RSSI = rssi_at_1m_dbm - 10 n log10(d / 1 m) + shadowing (Gaussian, `rssi_shadowing_db`,
   correlated in time over `rssi_shadow_corr_s`) - `rssi_nlos_loss_db` when the line of sight
   is blocked; integer dBm, as phones report it.
@@ -49,6 +63,7 @@ correction in trackfuse.io.phones' convention (camera time = file t + clock_offs
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -59,10 +74,26 @@ from scipy.spatial.transform import Rotation
 
 from trackfuse.channels import N_IMU
 from trackfuse.config import Config, bounded
+from trackfuse.sim.ftm_error import FTM_MODELS, FtmErrorConfig, ftm_error
 
 F64 = NDArray[np.float64]
 GRAVITY_MPS2 = 9.81
 HOLDINGS: tuple[str, ...] = ("hand", "pocket", "bag")
+#: The simulator's FTM error models: "legacy" (the iid model of this module) and the fitted
+#: models of trackfuse.sim.ftm_error.
+FTM_MODEL_NAMES: tuple[str, ...] = ("legacy", *FTM_MODELS)
+DEFAULT_FTM_MODEL = "correlated"
+#: SensorConfig fields that parameterise the "legacy" FTM model only.
+LEGACY_FTM_FIELDS: tuple[str, ...] = (
+    "ftm_sigma_m",
+    "ftm_burst_size",
+    "ftm_nlos_prob",
+    "ftm_nlos_prob_blocked",
+    "ftm_nlos_bias_m",
+    "ftm_dropout_prob",
+    "ftm_outage_prob",
+    "ftm_outage_s",
+)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -93,6 +124,9 @@ class SensorConfig(Config):
     phone_height_m: float = bounded(1.1, 0.0, 3.0)
     receiver_height_m: float = bounded(1.5, 0.0, 50.0)
     ftm_rate_hz: float = bounded(3.0, 0.1, 100.0)
+    # the FTM error model (FTM_MODEL_NAMES); ftm_error: custom parameters for a fitted model
+    ftm_model: str = DEFAULT_FTM_MODEL
+    ftm_error: FtmErrorConfig | None = None
     ftm_sigma_m: float = bounded(1.0, 0.0, 20.0)
     ftm_burst_size: int = bounded(8, 2, 64, integer=True)
     ftm_nlos_prob: float = bounded(0.05, 0.0, 1.0)
@@ -121,6 +155,35 @@ class SensorConfig(Config):
             raise ValueError(
                 f"SensorConfig.holding_probs must be 3 probabilities summing to 1, got {self.holding_probs}"
             )
+        if self.ftm_model not in FTM_MODEL_NAMES:
+            raise ValueError(
+                f"SensorConfig.ftm_model={self.ftm_model!r} is not an FTM model; "
+                f"choose from {list(FTM_MODEL_NAMES)}"
+            )
+        if self.ftm_error is not None and not isinstance(self.ftm_error, FtmErrorConfig):
+            raise ValueError(
+                f"SensorConfig.ftm_error must be an FtmErrorConfig or None, got {self.ftm_error!r}"
+            )
+        if self.ftm_model == "legacy":
+            if self.ftm_error is not None:
+                raise ValueError("SensorConfig.ftm_error applies to the fitted FTM models, "
+                                 "not ftm_model='legacy'")  # fmt: skip
+            return
+        changed = [f.name for f in dataclasses.fields(self) if f.name in LEGACY_FTM_FIELDS
+                   and getattr(self, f.name) != f.default]  # fmt: skip
+        if changed:
+            raise ValueError(
+                f"SensorConfig fields {', '.join(changed)} apply to ftm_model='legacy' only "
+                f"(ftm_model={self.ftm_model!r} takes its FTM error from "
+                "trackfuse.sim.ftm_error; set ftm_error=FtmErrorConfig(...) instead), "
+                "or pass ftm_model='legacy'"
+            )
+
+    def ftm_error_config(self) -> FtmErrorConfig | None:
+        """The FtmErrorConfig of the chosen FTM model (`ftm_error` if set); None for "legacy"."""
+        if self.ftm_model == "legacy":
+            return None
+        return self.ftm_error if self.ftm_error is not None else FTM_MODELS[self.ftm_model]
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,7 +196,8 @@ class PhoneSignals:
         wifi_t: (K,) written timestamps of the Wi-Fi readings that were not dropped.
         ftm_range, ftm_std: (K,) metres; rssi: (K,) dBm.
         clock_offset_s: correction, camera time = written t + clock_offset_s.
-        true_range: (K,) true receiver-phone range, metres; nlos: (K,) NLOS bias applied.
+        true_range: (K,) true receiver-phone range, metres; nlos: (K,) an NLOS bias applied
+            (legacy: per reading; fitted models: inside an NLOS episode).
         step_freq_hz: the phone's base step frequency; holding: "hand" | "pocket" | "bag".
         walking: (M,) bool, whether the person walked at each IMU sample.
     """
@@ -365,10 +429,12 @@ def synthesize_phone(
         positions_xy: (T, 2) ground-plane positions of the person, metres.
         receiver_xy: (2,) fixed receiver (the camera's access point) or (T, 2) a moving one,
             metres.
-        rng: the random generator (all randomness comes from it).
-        config: the sensor model.
+        rng: the random generator (all randomness comes from it; a fitted FTM model draws
+            from `rng.spawn(1)[0]`).
+        config: the sensor model (FTM error: `config.ftm_model`, module docstring).
         los_blocked: optional (T,) bool, line of sight receiver -> phone blocked (raises the
-            NLOS probability and the RSSI loss); default never blocked.
+            NLOS probability, or the NLOS episode rate of a fitted FTM model, and the RSSI
+            loss); default never blocked.
         receiver_height_m: overrides config.receiver_height_m (e.g. the camera height).
 
     Returns:
@@ -426,6 +492,13 @@ def synthesize_phone(
         if wt[k] >= outage_end:
             outage_end = wt[k] + lengths[k]
             keep &= ~((wt >= wt[k]) & (wt < outage_end))
+    ftm_cfg = config.ftm_error_config()
+    if ftm_cfg is not None:
+        # A fitted model replaces the legacy readings; its randomness comes from a child
+        # generator, so the draws above and below (IMU, RSSI, clock) are the same for every
+        # model, and so is the caller's generator afterwards.
+        fe = ftm_error(wt, true_range, rng.spawn(1)[0], ftm_cfg, blocked=blk)
+        ftm, std, nlos, keep = fe.range_m, fe.std_m, fe.nlos > 0, fe.keep
 
     # Clock: written t = true t + e + jitter; the correction is -e.
     err = float(rng.uniform(-config.clock_offset_max_s, config.clock_offset_max_s))

@@ -1,0 +1,554 @@
+"""Offline phone identities as one hidden path per phone: who carries it, window by window.
+
+`association.offline` scores each (track, phone) pair over the whole track and assigns
+greedily; long wrong tracks outscore short right ones, a phone's unknown FTM offset is
+re-estimated per pair, and nothing says how sure an assignment is. Here each phone's owner is a
+hidden state that moves over the sequence in windows of `PathConfig.window_s` seconds:
+
+- states: the N tracks, plus "not tracked" (the owner is undetected, out of view or never
+  confirmed); a switch between states costs `switch_prob` per window (a person's track ends
+  and the next fragment begins);
+- emissions: the log-likelihood ratio of the phone's readings in the window given that the
+  owner is that track against given that the owner is someone else (0 where the track is not
+  observed in the window, as for "not tracked"):
+
+  - range: the window median of ftm - b - r_track, with b the phone's constant FTM offset
+    (uncalibrated Android phones range 1.5-2.5 m long, `trackfuse.sim.ftm_error`), scored by
+    a Gaussian of scale sigma_w (plus NLOS and outlier components) against the density of "somebody else" at the phone's range:
+    a kernel density over the ranges of everybody tracked in the window, plus a floor for
+    the people nobody tracks. In a crowd at one range a fitting track is worth little (at
+    most about log of the people in the window); a lone person at that range is worth more.
+    sigma_w^2 = multipath^2 (the correlated multipath bias does not average out within a
+    window) + (track depth std)^2 / n + (white std)^2 / n; a longer reading (NLOS) is a
+    mixture component of mean `nlos_mean_m`;
+  - motion: does the phone walk when the track walks (`costs.moving_probability` of the
+    track's ground speed against the phone's gait energy), and turn: the heading change of the
+    track's ground path against the phone's, per frame, both as in `association.costs`;
+  - every term is multiplied by `temper` (< 1: neighbouring windows are correlated, and so
+    are the frames of a window; summing them as independent overstates the evidence);
+- the offset b of each phone is not estimated per pair: it is a parameter of the phone's
+  path, on a grid over `offset_range_m`, and the posterior is averaged over the grid with the
+  weight of each b's marginal likelihood (the forward algorithm), so one phone has one offset
+  whatever the track.
+
+Forward-backward gives, for every window, the posterior probability that each track carries
+the phone. A track takes the phone when the mean posterior over its observed windows is at
+least `PathConfig.accept` (abstention: two people walking together share the posterior and
+neither reaches it); raising `accept` trades owner coverage for identity precision (the
+IDP-vs-coverage curve of `trackfuse experiments association`). One phone is on at most one
+of two tracks seen at the same time (`overlap_s`).
+
+    post = phone_posteriors(tracks, tables, camera, frame_rate=fps)     # PhonePosterior
+    got = assign_from_posteriors(tracks, post, config)                  # {track id: phone}
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from trackfuse import geometry as geo
+from trackfuse.association import costs as C
+from trackfuse.association import imu_features as imf
+from trackfuse.config import Config, bounded
+from trackfuse.types import State, Track
+
+F64 = NDArray[np.float64]
+
+__all__ = ["PathConfig", "PhonePosterior", "assign_from_posteriors", "phone_posteriors"]
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+@dataclass(frozen=True, kw_only=True)
+class PathConfig(Config):
+    """Settings of the phone paths (module docstring).
+
+    Attributes:
+        window_s: window length, s. Shorter windows follow a phone across fragments more
+            finely; longer ones give each window more readings.
+        switch_prob: probability per window that the phone's owner changes state (a track
+            ends, the next fragment starts). Raising it lets the path jump between people
+            more easily.
+        untracked_prior: initial probability that the owner is not tracked.
+        offset_range_m: (lo, hi) prior interval of a phone's constant FTM offset, m.
+        offset_step_m: grid step of the offset, m.
+        multipath_std_m: std of the FTM's slowly varying bias within a window, m.
+        white_std_m: std of one FTM reading around that bias, m.
+        depth_rel_std, depth_rel_std_per_m: the track range's relative std at 0 m and its
+            growth per metre (monocular depth from box height).
+        depth_samples_per_s: independent depth samples per second of observed track (the
+            tracker smooths depth, so its frames are not independent).
+        nlos_prob, nlos_mean_m, nlos_std_m: the NLOS component of the range residual
+            (readings lengthened by a blocked line of sight).
+        floor_share: the "somebody else" range density is a kernel density over the
+            tracked people's ranges in the window plus this share spread evenly up to the
+            farthest range (people nobody tracks). Larger: a lone fitting track vouches less.
+        outlier_prob: share of windows whose residual is anything (a wrong depth, a reading
+            burst); larger tolerates more but lets a wrong offset fit more windows.
+        temper: multiplies every window's evidence (correlated windows).
+        motion_weight, turn_weight: weights of the motion and turn evidence per frame at 10 Hz
+            (0 drops the term).
+        motion_window_s: baseline of the ground speed and of the turns, s.
+        learned_weight: weight of `association.learned_match`'s per-window LLR (its windows
+            centred on each of these; 0 leaves it out).
+        accept: least mean posterior over a track's observed windows for it to take the phone
+            (> 0.5: at most one of two tracks seen together).
+        min_windows: least observed windows (with a range) for a track to take a phone.
+        overlap_s: two tracks observed together longer than this are different people and
+            may not share a phone.
+        cut_tracks: cut tracks where the phones say they changed person (`split_points`)
+            before deciding. Off by default: on the nine simulated campus test scenes the cuts
+            cost more switches than they fixed (IDSW 111 -> 124, HOTA 0.584 -> 0.557).
+        split_accept, split_windows: `split_points`' accept and min_windows.
+    """
+
+    window_s: float = bounded(1.0, 0.05, 60.0, "window length, s")
+    switch_prob: float = bounded(0.02, 1e-9, 0.5, "owner change per window")
+    untracked_prior: float = bounded(0.5, 1e-6, 1.0 - 1e-6, "initial P(untracked)")
+    offset_range_m: tuple[float, float] = (-0.3, 3.0)
+    offset_step_m: float = bounded(0.1, 0.01, 10.0, "offset grid step, m")
+    multipath_std_m: float = bounded(0.5, 0.0, 20.0, "FTM bias std within a window, m")
+    white_std_m: float = bounded(0.3, 0.0, 20.0, "FTM reading std, m")
+    depth_rel_std: float = bounded(0.04, 0.0, 2.0, "relative track range std at 0 m")
+    depth_rel_std_per_m: float = bounded(0.005, 0.0, 1.0, "growth of it per metre")
+    depth_samples_per_s: float = bounded(5.0, 0.01, 1000.0, "independent depth samples / s")
+    nlos_prob: float = bounded(0.15, 0.0, 0.99, "share of NLOS windows")
+    nlos_mean_m: float = bounded(1.5, 0.0, 50.0, "mean NLOS lengthening, m")
+    nlos_std_m: float = bounded(1.0, 0.01, 50.0, "std of the NLOS lengthening, m")
+    floor_share: float = bounded(0.2, 1e-6, 1.0, "share of untracked people's ranges")
+    outlier_prob: float = bounded(0.05, 0.0, 0.5, "share of outlier windows")
+    temper: float = bounded(0.6, 0.0, 10.0, "evidence multiplier")
+    motion_weight: float = bounded(0.2, 0.0, 100.0, "motion evidence weight")
+    turn_weight: float = bounded(0.2, 0.0, 100.0, "turn evidence weight")
+    motion_window_s: float = bounded(1.0, 0.05, 60.0, "speed / turn baseline, s")
+    learned_weight: float = bounded(0.0, 0.0, 100.0, "weight of the learned matching term")
+    accept: float = bounded(0.8, 0.0, 1.0, "least mean posterior")
+    min_windows: int = bounded(2, 1, 10**6, "least observed windows", integer=True)
+    overlap_s: float = bounded(0.5, 0.0, 1e6, "common seconds of different people")
+    cut_tracks: bool = False
+    split_accept: float = bounded(0.8, 0.5, 1.0, "posterior that labels a window for cuts")
+    split_windows: int = bounded(3, 1, 10**6, "least windows on each side of a cut", integer=True)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        lo, hi = self.offset_range_m
+        if not -20.0 <= lo <= hi <= 50.0:
+            raise ValueError(
+                f"PathConfig.offset_range_m must be -20 <= lo <= hi <= 50, got {self.offset_range_m}"
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class PhonePosterior:
+    """Per-window posteriors of every phone's owner.
+
+    Attributes:
+        track_ids: (N,) the tracks' ids (the state order; state N is "not tracked").
+        phone_ids: (P,) phone ids.
+        windows: (K + 1,) frame-index edges of the K windows (0-based frame rows).
+        post: (P, K, N + 1) posterior probability of each state per window.
+        observed: (N, K) the track has a range in the window.
+        offset_m: (P,) posterior-mean FTM offset of each phone, m.
+        offset_std_m: (P,) its posterior std, m.
+        log_evidence: (P,) log marginal likelihood ratio against "never tracked".
+    """
+
+    track_ids: NDArray[np.int64]
+    phone_ids: list[str]
+    windows: NDArray[np.int64]
+    post: F64
+    observed: NDArray[np.bool_]
+    offset_m: F64
+    offset_std_m: F64
+    log_evidence: F64
+
+    def track_scores(self) -> F64:
+        """(N, P) mean posterior of each phone over each track's observed windows (0 where
+        the track has none)."""
+        obs = self.observed.astype(np.float64)  # (N, K)
+        n = obs.sum(axis=1)
+        tot = np.einsum("nk,pkn->np", obs, self.post[:, :, :-1]) if self.post.size else (
+            np.zeros((len(self.track_ids), len(self.phone_ids))))  # fmt: skip
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(n[:, None] > 0, tot / np.maximum(n[:, None], 1.0), 0.0)
+
+
+def _window_edges(n_frames: int, frame_rate: float, window_s: float) -> NDArray[np.int64]:
+    step = max(1, int(round(window_s * frame_rate)))
+    edges = np.arange(0, n_frames, step, dtype=np.int64)
+    return np.r_[edges, n_frames].astype(np.int64)
+
+
+def _window_reduce(x: F64, edges: NDArray[np.int64], how: str) -> F64:
+    """(..., F) -> (..., K) per window: "median" (NaN-aware), "sum" (NaN as 0), "count"."""
+    k = len(edges) - 1
+    out = np.full(x.shape[:-1] + (k,), np.nan if how == "median" else 0.0)
+    step = int(edges[1] - edges[0]) if k else 1
+    full = k - 1 if k and edges[-1] - edges[-2] != step else k
+    if full > 0:
+        body = x[..., : full * step].reshape(x.shape[:-1] + (full, step))
+        out[..., :full] = _reduce(body, how)
+    for w in range(full, k):
+        out[..., w] = _reduce(x[..., edges[w] : edges[w + 1]][..., None, :], how)[..., 0]
+    return out
+
+
+def _reduce(body: F64, how: str) -> F64:
+    if how == "median":
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return np.nanmedian(body, axis=-1)
+    if how == "count":
+        return np.isfinite(body).sum(axis=-1).astype(np.float64)
+    return np.nansum(body, axis=-1)
+
+
+def _track_arrays(
+    tracks: Sequence[Track], n_frames: int, camera: geo.CameraLike, receiver_height_m: float | None
+) -> tuple[F64, F64]:
+    """(N, F) range m and (N, F, 2) ground positions m on the frame grid, NaN where the track
+    is not observed."""
+    n = len(tracks)
+    rng = np.full((n, n_frames), np.nan)
+    pos = np.full((n, n_frames, 2), np.nan)
+    for i, tr in enumerate(tracks):
+        obs = (tr.states == State.OBSERVED) & (tr.frames >= 1) & (tr.frames <= n_frames)
+        if not obs.any():
+            continue
+        lay = tr.layouts[obs]
+        cols = tr.frames[obs] - 1
+        rng[i, cols] = geo.track_range(lay, camera, receiver_height_m)
+        pos[i, cols] = geo.ground_positions(lay, camera)
+    return rng, pos
+
+
+def _log_same(med: F64, sigma: F64, cfg: PathConfig, r_max: float) -> F64:
+    """log density of a window-median residual ftm - b - r_track given the same person: a
+    Gaussian of scale sigma, mixed with the NLOS lengthening and with outliers spread evenly
+    over [0, r_max] (light tails: a wrong offset b must not fit every window a little)."""
+    z = med / sigma
+    core = -0.5 * (z * z + _LOG_2PI) - np.log(sigma)
+    sn = np.sqrt(sigma**2 + cfg.nlos_std_m**2)
+    zn = (med - cfg.nlos_mean_m) / sn
+    nlos = -0.5 * (zn * zn + _LOG_2PI) - np.log(sn)
+    p, q = cfg.nlos_prob, cfg.outlier_prob
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.logaddexp(np.log1p(-p - q) + core, np.log(p) + nlos if p > 0 else -np.inf)
+        return np.logaddexp(out, np.log(q / r_max) if q > 0 else -np.inf)
+
+
+def _log_somebody(y: F64, r_win: F64, sigma: F64, observed: NDArray[np.bool_], cfg: PathConfig,
+                  r_max: float) -> F64:  # fmt: skip
+    """log density of the phone's offset-corrected range y (B, K) given that its owner is
+    somebody else: a kernel density over the ranges of the people tracked in the window
+    (r_win (N, K), kernels sigma (N, K)), with a `floor_share` spread evenly over
+    [0, r_max] (people nobody tracks). Crowded ranges make a fitting track less telling."""
+    ok = observed & np.isfinite(r_win)  # (N, K)
+    n = ok.sum(axis=0)  # (K,)
+    s = np.where(ok, sigma, 1.0)[None]  # (1, N, K)
+    z = (y[:, None, :] - np.where(ok, r_win, 0.0)[None]) / s
+    k = np.where(ok[None], np.exp(-0.5 * z * z) / (s * np.sqrt(2 * np.pi)), 0.0).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dens = np.where(n > 0, k / np.maximum(n, 1), 0.0)
+    return np.log((1.0 - cfg.floor_share) * dens + cfg.floor_share / r_max)
+
+
+def _motion_llr(
+    pos: F64, times: F64, imu: F64, frame_rate: float, edges: NDArray[np.int64], cfg: PathConfig
+) -> F64:
+    """(N, P, K) motion + turn evidence per window, in units of 10 Hz frames."""
+    n, p, k = pos.shape[0], imu.shape[0], len(edges) - 1
+    out = np.zeros((n, p, k))
+    if (cfg.motion_weight <= 0 and cfg.turn_weight <= 0) or n == 0 or p == 0:
+        return out
+    m = max(2, int(round(cfg.motion_window_s * frame_rate)))
+    speed, heading = geo.ground_motion(pos, times, baseline_s=m / frame_rate)  # (N, F)
+    per_frame = 10.0 / frame_rate
+    if cfg.motion_weight > 0:
+        p_t = C.moving_probability(speed, 0.4, 0.15)
+        p_p = C.moving_probability(imf.gait_energy(imu, m), 0.7, 0.25)  # (P, F)
+        valid = np.isfinite(p_t)[:, None] & np.isfinite(p_p)[None]
+        z = np.where(valid, (p_t[:, None] - p_p[None]) / 0.25, 0.0)
+        ll = np.where(valid, C.NULL_COSTS["motion"] - C.robust_loss(z, 2.0), np.nan)
+        out += cfg.motion_weight * per_frame * np.nan_to_num(_window_reduce(ll, edges, "sum"))
+    if cfg.turn_weight > 0 and pos.shape[1] > m:
+        tt = np.full_like(heading, np.nan)
+        tt[:, m:] = imf.wrap_angle(heading[:, m:] - heading[:, :-m])
+        pt = imf.phone_heading_change(imu, times, m)  # (P, F)
+        ok = np.isfinite(tt) & (np.nan_to_num(speed) >= 0.5)
+        valid = ok[:, None] & np.isfinite(pt)[None]
+        z = np.where(valid, imf.wrap_angle(tt[:, None] - pt[None]) / 0.5, 0.0)
+        ll = np.where(valid, C.NULL_COSTS["turn"] - C.robust_loss(z, 2.0), np.nan)
+        out += cfg.turn_weight * per_frame * np.nan_to_num(_window_reduce(ll, edges, "sum"))
+    return out
+
+
+def _learned_llr(
+    rng: F64, pos: F64, times: F64, tables, edges: NDArray[np.int64], observed: NDArray[np.bool_],
+    frame_rate: float,
+) -> F64:  # fmt: skip
+    """(N, P, K) `association.learned_match` LLR of a window of its own length centred on each
+    of ours, shared out by our window's share of it."""
+    from trackfuse.association.learned_match import pair_series
+
+    lm = _learned_model()
+    n, p, k = rng.shape[0], len(tables.ids), len(edges) - 1
+    out = np.zeros((n, p, k))
+    if n == 0 or p == 0:
+        return out
+    lag = max(1, round(lm.motion_s * frame_rate))
+    s = pair_series(times, rng, pos, tables.imu, tables.ftm[..., 0], lag)
+    half = int(round(lm.window_s * frame_rate / 2))
+    share = float(np.mean(np.diff(edges))) / max(1.0, 2.0 * half)
+    for w in range(k):
+        rows = np.flatnonzero(observed[:, w])
+        if len(rows) == 0:
+            continue
+        mid = (edges[w] + edges[w + 1]) // 2
+        sl = slice(max(0, mid - half), min(len(times), mid + half))
+        sub = s.window(sl)
+        sub = type(sub)(sub.times, sub.track_range[rows], sub.speed[rows], sub.turn[rows],
+                        sub.ftm, sub.fresh, sub.gait, sub.phone_turn)  # fmt: skip
+        llr, _ = lm.pair_llr(sub)
+        out[rows, :, w] = share * llr
+    return out
+
+
+_LEARNED: list = []
+
+
+def _learned_model():  # noqa: ANN202
+    if not _LEARNED:
+        from trackfuse.association.learned_match import LearnedMatch
+
+        _LEARNED.append(LearnedMatch.load())
+    return _LEARNED[0]
+
+
+def _forward_backward(e: F64, switch: float, untracked: float) -> tuple[F64, F64]:
+    """HMM over states (B, K, S) log emissions (the last state is "not tracked", emission 0),
+    uniform switching. Returns the posteriors (B, K, S) and the log evidence (B,)."""
+    b, k, s = e.shape
+    lik = np.exp(e - e.max(axis=2, keepdims=True))
+    shift = e.max(axis=2)  # (B, K)
+    pi = np.full(s, (1.0 - untracked) / max(s - 1, 1))
+    pi[-1] = untracked if s > 1 else 1.0
+    alpha = np.empty((b, k, s))
+    logz = np.zeros(b)
+    prev = np.broadcast_to(pi, (b, s))
+    stay, move = 1.0 - switch, switch / s
+    for w in range(k):
+        pred = prev if w == 0 else stay * prev + move * prev.sum(axis=1, keepdims=True)
+        a = pred * lik[:, w]
+        z = a.sum(axis=1, keepdims=True)
+        a /= z
+        logz += np.log(z[:, 0]) + shift[:, w]
+        alpha[:, w] = a
+        prev = a
+    beta = np.ones((b, s))
+    post = np.empty((b, k, s))
+    post[:, -1] = alpha[:, -1]
+    for w in range(k - 2, -1, -1):
+        bl = beta * lik[:, w + 1]
+        beta = stay * bl + move * bl.sum(axis=1, keepdims=True)
+        beta /= beta.sum(axis=1, keepdims=True)
+        g = alpha[:, w] * beta
+        post[:, w] = g / g.sum(axis=1, keepdims=True)
+    # the log evidence against "never tracked" (all emissions 0): logz itself
+    return post, logz
+
+
+def phone_posteriors(
+    tracks: Sequence[Track],
+    tables,  # noqa: ANN001  (association.offline.PhoneTables)
+    camera: geo.CameraLike,
+    *,
+    frame_rate: float,
+    config: PathConfig | None = None,
+    receiver_height_m: float | None = None,
+) -> PhonePosterior:
+    """Every phone's owner posterior per window (module docstring).
+
+    Args:
+        tracks: N tracks (observed frames give evidence; frames 1-based on the tables' grid).
+        tables: `association.offline.PhoneTables` (P phones on the F-frame grid).
+        camera: the camera (intrinsics; depth in the layouts).
+        frame_rate: frames per second of the grid.
+    """
+    cfg = config or PathConfig()
+    times = np.asarray(tables.times, dtype=np.float64)
+    n_frames, n, p = len(times), len(tracks), len(tables.ids)
+    edges = _window_edges(n_frames, frame_rate, cfg.window_s)
+    k = len(edges) - 1
+    ids = np.array([t.id for t in tracks], dtype=np.int64)
+    rng, pos = _track_arrays(tracks, n_frames, camera, receiver_height_m)
+    observed = _window_reduce(rng, edges, "count") > 0 if n else np.zeros((0, k), bool)
+    lo, hi = cfg.offset_range_m
+    grid = np.arange(lo, hi + 1e-9, cfg.offset_step_m) if hi > lo else np.array([lo])
+    if p == 0 or k == 0:
+        z = np.zeros(p)
+        return PhonePosterior(ids, list(tables.ids), edges, np.zeros((p, k, n + 1)), observed,
+                              z, z, z)  # fmt: skip
+    ftm = np.asarray(tables.ftm[..., 0], dtype=np.float64)  # (P, F)
+    age = np.asarray(tables.age, dtype=np.float64)
+    fresh = np.isfinite(ftm) & (ftm > 0) & np.isfinite(age) & (age <= max(0.25, 1.5 / frame_rate))
+    ftm = np.where(fresh, ftm, np.nan)
+    n_read = _window_reduce(np.where(fresh, 1.0, np.nan), edges, "count")  # (P, K)
+    with np.errstate(invalid="ignore"):
+        resid = ftm[None] - rng[:, None]  # (N, P, F)
+    med = _window_reduce(resid, edges, "median")  # (N, P, K)
+    r_win = _window_reduce(rng, edges, "median")  # (N, K)
+    obs_s = _window_reduce(np.where(np.isfinite(rng), 1.0, np.nan), edges, "count") / frame_rate
+    n_depth = np.maximum(1.0, obs_s * cfg.depth_samples_per_s)  # (N, K)
+    rel = cfg.depth_rel_std + cfg.depth_rel_std_per_m * np.nan_to_num(r_win)
+    var_d = (rel * np.nan_to_num(r_win)) ** 2 / n_depth  # (N, K)
+    var = (
+        cfg.multipath_std_m**2 + var_d[:, None] + cfg.white_std_m**2 / np.maximum(n_read, 1.0)[None]
+    )  # (N, P, K)
+    sigma = np.sqrt(np.maximum(var, 1e-6))
+    motion = _motion_llr(pos, times, np.asarray(tables.imu, np.float64), frame_rate, edges, cfg)
+    if cfg.learned_weight > 0:
+        motion = motion + cfg.learned_weight / max(cfg.temper, 1e-9) * _learned_llr(
+            rng, pos, times, tables, edges, observed, frame_rate
+        )
+    has = np.isfinite(med)
+    post = np.zeros((p, k, n + 1))
+    off_m = np.zeros(p)
+    off_s = np.zeros(p)
+    logev = np.zeros(p)
+    ftm_med = _window_reduce(ftm, edges, "median")  # (P, K)
+    r_max = float(np.nanmax(rng)) * 1.5 + 5.0 if np.isfinite(rng).any() else 50.0
+    for j in range(p):
+        mj = med[:, j]  # (N, K)
+        same = _log_same(mj[None] - grid[:, None, None], sigma[None, :, j], cfg, r_max)  # (B, N, K)
+        y = ftm_med[j][None] - grid[:, None]  # (B, K)
+        other = _log_somebody(y, r_win, sigma[:, j], observed, cfg, r_max)  # (B, K)
+        other = np.where(np.isfinite(other), other, 0.0)  # no reading: the same for all
+        llr = same - other[:, None, :]
+        llr = np.where(has[None, :, j], llr, 0.0) + motion[None, :, j]
+        llr = np.where(observed[None], cfg.temper * llr, 0.0)
+        # absolute log-likelihoods: "not tracked" (and every unobserved track) explains the
+        # reading by the somebody-else density, which depends on the offset b too
+        e = np.concatenate([llr.transpose(0, 2, 1), np.zeros((len(grid), k, 1))], axis=2)
+        e = e + other[:, :, None]
+        pb, lz = _forward_backward(e, cfg.switch_prob, cfg.untracked_prior)
+        wb = np.exp(lz - lz.max())
+        wb /= wb.sum()
+        post[j] = np.einsum("b,bks->ks", wb, pb)
+        off_m[j] = float(wb @ grid)
+        off_s[j] = float(np.sqrt(max(wb @ (grid - off_m[j]) ** 2, 0.0)))
+        logev[j] = float(lz.max() + np.log(np.mean(np.exp(lz - lz.max()))))
+    return PhonePosterior(ids, list(tables.ids), edges, post, observed, off_m, off_s, logev)
+
+
+def assign_from_posteriors(
+    tracks: Sequence[Track],
+    posterior: PhonePosterior,
+    config: PathConfig | None = None,
+    *,
+    frame_rate: float = 10.0,
+    accept: float | None = None,
+) -> dict[int, str]:
+    """Track id -> phone id: a track takes its best phone when the phone's mean posterior over
+    the track's observed windows reaches `accept` (default `config.accept`) and the track has
+    at least `min_windows` of them; two tracks observed together for more than `overlap_s`
+    never share a phone (the more probable one keeps it)."""
+    cfg = config or PathConfig()
+    thr = cfg.accept if accept is None else float(accept)
+    sc = posterior.track_scores()  # (N, P)
+    if sc.size == 0:
+        return {}
+    by_id = {t.id: t for t in tracks}
+    n_obs = posterior.observed.sum(axis=1)
+    overlap = int(round(cfg.overlap_s * frame_rate))
+    seen = {int(t): set(by_id[int(t)].frames[by_id[int(t)].states == State.OBSERVED].tolist())
+            for t in posterior.track_ids if int(t) in by_id}  # fmt: skip
+    best = sc.argmax(axis=1)
+    cand = [(float(sc[i, best[i]]), i, int(best[i])) for i in range(len(sc))
+            if sc[i, best[i]] >= thr and n_obs[i] >= cfg.min_windows]  # fmt: skip
+    cand.sort(key=lambda c: -c[0])
+    taken: dict[int, list[int]] = {}
+    out: dict[int, str] = {}
+    for _, i, j in cand:
+        tid = int(posterior.track_ids[i])
+        mine = seen.get(tid, set())
+        if any(len(mine & seen.get(o, set())) > overlap for o in taken.get(j, [])):
+            continue
+        taken.setdefault(j, []).append(tid)
+        out[tid] = posterior.phone_ids[j]
+    return out
+
+
+def split_points(
+    posterior: PhonePosterior, *, accept: float = 0.8, min_windows: int = 3
+) -> dict[int, list[int]]:
+    """Where a track changes person, by the phones: track id -> the 0-based frame rows
+    (window starts) at which to cut it.
+
+    Each observed window of a track gets a label: phone j when j's posterior there is at least
+    `accept`, "nobody's" when every phone's is at most 1 - `accept`, else unknown. A cut goes
+    between two runs of different labels (unknown windows skipped) that each last at least
+    `min_windows` observed windows, at the first window of the later run: a tracker's id swap
+    between a phone's owner and somebody else (or another owner). Raising `accept` or
+    `min_windows` cuts less often and misses short swaps.
+    """
+    post = posterior.post  # (P, K, N + 1)
+    out: dict[int, list[int]] = {}
+    if post.size == 0:
+        return out
+    tp = post[:, :, :-1].transpose(2, 1, 0)  # (N, K, P)
+    best = tp.argmax(axis=2)
+    top = tp.max(axis=2)
+    label = np.where(top >= accept, best, np.where(top <= 1.0 - accept, -1, -2))  # (N, K)
+    for i, tid in enumerate(posterior.track_ids.tolist()):
+        ws = np.flatnonzero(posterior.observed[i])
+        lab = label[i, ws]
+        keep = lab != -2
+        ws, lab = ws[keep], lab[keep]
+        if len(ws) < 2 * min_windows:
+            continue
+        # runs of equal labels
+        brk = np.flatnonzero(np.diff(lab)) + 1
+        starts = np.r_[0, brk]
+        ends = np.r_[brk, len(lab)]
+        runs = [(int(lab[a]), int(a), int(b)) for a, b in zip(starts, ends) if b - a >= min_windows]
+        cuts = []
+        for (l0, _, _), (l1, a1, _) in zip(runs, runs[1:]):
+            if l0 != l1 and (l0 >= 0 or l1 >= 0):
+                cuts.append(int(posterior.windows[ws[a1]]))
+        if cuts:
+            out[int(tid)] = cuts
+    return out
+
+
+def split_tracks(tracks: Sequence[Track], cuts: dict[int, list[int]], next_id: int) -> list[Track]:
+    """`tracks` with each track of `cuts` cut at those frame rows (0-based; a piece starts at
+    frame row + 1). The first piece keeps the id, later ones get ids from `next_id` on; pieces
+    without an observed frame are dropped."""
+    from trackfuse.stitch import track_rows
+
+    out: list[Track] = []
+    nid = int(next_id)
+    for t in tracks:
+        rows = cuts.get(t.id)
+        if not rows:
+            out.append(t)
+            continue
+        edges = [int(t.frames[0])] + [r + 1 for r in sorted(rows)] + [int(t.frames[-1]) + 1]
+        first = True
+        for a, b in zip(edges, edges[1:]):
+            keep = (t.frames >= a) & (t.frames < b)
+            if not (keep & (t.states == State.OBSERVED)).any():
+                continue
+            piece = track_rows(t, keep)
+            if not first:
+                piece = replace(piece, id=nid)
+                nid += 1
+            first = False
+            out.append(piece)
+    return out

@@ -1,0 +1,144 @@
+"""association.phone_paths: one hidden owner path per phone, offsets, abstention, cuts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from trackfuse.association import phone_paths as pp
+from trackfuse.association.offline import PhoneTables
+from trackfuse.geometry import CameraModel
+from trackfuse.types import State, Track
+
+CAM = CameraModel.default(1000, 600)  # boxes at the principal point: range == depth
+
+
+def track(tid: int, frames: np.ndarray, depth: np.ndarray) -> Track:
+    n = len(frames)
+    lay = np.stack([np.full(n, 500.0), np.full(n, 300.0), np.full(n, 40.0),
+                    np.full(n, 100.0), depth], -1)  # fmt: skip
+    return Track(tid, frames, lay, np.ones(n), np.full(n, int(State.OBSERVED)), np.zeros(n))
+
+
+def tables(fps: float, n_frames: int, ranges: dict[str, np.ndarray]) -> PhoneTables:
+    p = len(ranges)
+    ftm = np.full((p, n_frames, 2), np.nan)
+    for j, r in enumerate(ranges.values()):
+        ftm[j, :, 0] = r
+        ftm[j, :, 1] = 0.5
+    return PhoneTables(list(ranges), np.arange(n_frames) / fps, np.full((p, n_frames, 19), np.nan),
+                       ftm, np.full((p, n_frames), np.nan), np.zeros((p, n_frames)))  # fmt: skip
+
+
+def people(fps: float, seconds: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Three people's true ranges (3, F): walking towards, away, and across at 8 m."""
+    t = np.arange(int(seconds * fps)) / fps
+    r = np.stack([14.0 - 0.3 * t, 4.0 + 0.35 * t, 8.0 + 0.5 * np.sin(t / 3)])
+    rng = np.random.default_rng(seed)
+    return t, r, rng.normal(0.0, 1.0, r.shape)
+
+
+@pytest.mark.parametrize("fps", [10.0, 30.0])
+def test_phone_goes_to_its_owner_with_its_offset(fps: float) -> None:
+    t, r, noise = people(fps, 30.0)
+    f = np.arange(1, len(t) + 1)
+    trs = [track(i + 1, f, r[i] * np.exp(0.03 * noise[i])) for i in range(3)]
+    rng = np.random.default_rng(1)
+    # phone of person 0, 2 m long (uncalibrated) with white noise
+    ph = tables(fps, len(t), {"p0": r[0] + 2.0 + rng.normal(0, 0.3, len(t))})
+    post = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps)
+    assert abs(post.offset_m[0] - 2.0) < 0.4
+    got = pp.assign_from_posteriors(trs, post, frame_rate=fps)
+    assert got == {1: "p0"}
+    assert post.track_scores()[0, 0] > 0.9
+
+
+def test_walking_pair_abstains() -> None:
+    fps = 10.0
+    t, r, noise = people(fps, 30.0)
+    f = np.arange(1, len(t) + 1)
+    # two people walking side by side: the same range
+    trs = [track(1, f, r[0] * np.exp(0.03 * noise[0])), track(2, f, r[0] * np.exp(0.03 * noise[1]))]
+    ph = tables(fps, len(t), {"p0": r[0] + 1.0})
+    post = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps)
+    sc = post.track_scores()[:, 0]
+    assert abs(sc[0] - sc[1]) < 0.4 and sc.max() < 0.75
+    assert pp.assign_from_posteriors(trs, post, frame_rate=fps, accept=0.8) == {}
+
+
+def test_fragments_of_one_person_share_the_phone() -> None:
+    fps = 10.0
+    t, r, noise = people(fps, 40.0)
+    n = len(t)
+    a, b = np.arange(1, 151), np.arange(201, n + 1)  # the owner lost for 5 s
+    trs = [track(1, a, r[0, a - 1]), track(2, b, r[0, b - 1]),
+           track(3, np.arange(1, n + 1), r[1])]  # fmt: skip
+    ph = tables(fps, n, {"p0": r[0] + 0.2})
+    post = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps)
+    got = pp.assign_from_posteriors(trs, post, frame_rate=fps)
+    assert got == {1: "p0", 2: "p0"}
+
+
+def test_swap_inside_a_track_is_cut() -> None:
+    fps = 10.0
+    t, r, _ = people(fps, 40.0)
+    n = len(t)
+    f = np.arange(1, n + 1)
+    half = n // 2
+    # the tracker swapped persons 0 and 1 halfway: track 1 = 0 then 1, track 2 = 1 then 0
+    d1 = np.r_[r[0, :half], r[1, half:]]
+    d2 = np.r_[r[1, :half], r[0, half:]]
+    trs = [track(1, f, d1), track(2, f, d2)]
+    ph = tables(fps, n, {"p0": r[0] + 1.5})
+    post = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps)
+    cuts = pp.split_points(post, accept=0.8, min_windows=3)
+    assert set(cuts) == {1, 2}
+    for rows in cuts.values():
+        assert len(rows) == 1 and abs(rows[0] - half) <= fps  # within a window
+    pieces = pp.split_tracks(trs, cuts, next_id=10)
+    assert sorted(p.id for p in pieces) == [1, 2, 10, 11]
+    post2 = pp.phone_posteriors(pieces, ph, CAM, frame_rate=fps)
+    got = pp.assign_from_posteriors(pieces, post2, frame_rate=fps)
+    by_id = {p.id: p for p in pieces}
+    owner = {tid for tid, ph_id in got.items() if ph_id == "p0"}
+    # the owner's two pieces: track 1's first half and track 2's second half
+    assert owner == {1, 11}
+    assert by_id[11].frames[0] > half - fps
+
+
+def test_no_phones_or_no_tracks() -> None:
+    t, r, _ = people(10.0, 5.0)
+    f = np.arange(1, len(t) + 1)
+    empty = tables(10.0, len(t), {})
+    post = pp.phone_posteriors([track(1, f, r[0])], empty, CAM, frame_rate=10.0)
+    assert pp.assign_from_posteriors([track(1, f, r[0])], post) == {}
+    post = pp.phone_posteriors([], tables(10.0, len(t), {"p": r[0]}), CAM, frame_rate=10.0)
+    assert post.post.shape[2] == 1 and pp.assign_from_posteriors([], post) == {}
+
+
+def test_bad_config() -> None:
+    with pytest.raises(ValueError, match="offset_range_m"):
+        pp.PathConfig(offset_range_m=(3.0, 1.0))
+    with pytest.raises(ValueError, match="accept"):
+        pp.PathConfig(accept=1.5)
+
+
+def test_pipeline_offline_method_is_checked() -> None:
+    from trackfuse.pipeline import PipelineConfig
+
+    assert PipelineConfig().offline_method == "paths"
+    with pytest.raises(ValueError, match="offline_method"):
+        PipelineConfig(offline_method="greedy")
+
+
+def test_learned_term_is_used() -> None:
+    """learned_weight > 0 adds association.learned_match's evidence (shipped weights)."""
+    fps = 10.0
+    t, r, noise = people(fps, 20.0)
+    f = np.arange(1, len(t) + 1)
+    trs = [track(i + 1, f, r[i] * np.exp(0.03 * noise[i])) for i in range(3)]
+    ph = tables(fps, len(t), {"p0": r[0] + 0.5})
+    a = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps)
+    b = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps, config=pp.PathConfig(learned_weight=1.0))
+    assert not np.allclose(a.log_evidence, b.log_evidence)
+    assert pp.assign_from_posteriors(trs, b, frame_rate=fps) == {1: "p0"}
