@@ -126,7 +126,7 @@ def test_bad_config() -> None:
 def test_pipeline_offline_method_is_checked() -> None:
     from trackfuse.pipeline import PipelineConfig
 
-    assert PipelineConfig().offline_method == "paths"
+    assert PipelineConfig().offline_method == "hybrid"
     with pytest.raises(ValueError, match="offline_method"):
         PipelineConfig(offline_method="greedy")
 

@@ -113,12 +113,18 @@ class PipelineConfig:
             trades MOTA for identity: more gaps are joined and filled, fewer switches, but a
             fill between two correct ends is still a straight line, and its wrong boxes in long
             gaps count as false positives (measured: docs/results.md).
-        offline_method: how `offline_phones` decides: "paths" (`association.phone_paths`:
-            one hidden path per phone over the tracks, window by window, each phone's FTM
-            offset estimated, a track given a phone only when the posterior is high enough;
-            abstains on walking pairs; optionally tracks cut where the phones say they
-            changed person, `PathConfig.cut_tracks`)
-            or "scores" (`association.offline`: whole-track evidence, greedy by score).
+        offline_method: how `offline_phones` decides. "hybrid" (the default): fragments
+            are joined by the greedy whole-track scores ("scores"), then every joined track's
+            phone is re-decided by the phone paths ("paths"). "paths"
+            (`association.phone_paths`): one hidden path per phone over the tracks, window by
+            window, each phone's FTM offset estimated, a track given a phone only when its
+            posterior is high enough (abstains on walking pairs; optionally tracks cut where
+            the phones say they changed person, `PathConfig.cut_tracks`). "scores"
+            (`association.offline`): whole-track evidence, greedy by score. Measured
+            (docs/phone-identity.md, docs/results.md): the paths raise the phone IDP and
+            abstain more; joining by scores keeps the switches the scores' joins save (nine
+            simulated campus scenes: IDSW 97 hybrid and scores, 111 paths; IDP 0.895, 0.782,
+            0.829).
         stitch_max_gap_s: longest gap (seconds) stitching bridges (the filler fills only what
             its own max_gap_s allows; a longer gap joins the ids and stays empty).
         stitch_by_motion: offline (`finish`, after the phone stitching), join fragments of
@@ -142,7 +148,7 @@ class PipelineConfig:
     extension_stride: int = bounded(5, 1, 1000, integer=True)
     stitch_by_phone: bool = True
     offline_phones: bool = True
-    offline_method: str = "paths"
+    offline_method: str = "hybrid"
     stitch_max_gap_s: float = bounded(30.0, 0.0, 3600.0)
     stitch_by_motion: bool = True
     motion_stitch: MotionStitchConfig = field(default_factory=MotionStitchConfig)
@@ -150,9 +156,9 @@ class PipelineConfig:
 
     def __post_init__(self) -> None:
         check_bounds(self)
-        if self.offline_method not in ("paths", "scores"):
+        if self.offline_method not in ("paths", "scores", "hybrid"):
             raise ValueError(
-                f"PipelineConfig.offline_method must be 'paths' or 'scores', "
+                f"PipelineConfig.offline_method must be 'paths', 'scores' or 'hybrid', "
                 f"got {self.offline_method!r}"
             )
         if self.detector_errors not in ("skip", "raise"):
@@ -445,14 +451,18 @@ class Pipeline:
                     spread=np.r_[sp_base, np.array([r.spread for r in rows])][order],
                 )
             )
-        if (
+        offline = (
             self.config.offline_phones
             and hasattr(self.matcher, "camera")  # a PhoneMatcher (not any identity hook)
-            and self._phone_frames
-        ):
-            out = self._offline_phones(out)
+            and bool(self._phone_frames)
+        )
+        method = self.config.offline_method
+        if offline:
+            out = self._offline_phones(out, "scores" if method == "hybrid" else method)
         if self.config.stitch_by_phone or self.config.stitch_by_motion:
             out = self._stitch(out)
+        if offline and method == "hybrid":
+            out = self._offline_phones(out, "paths")  # the joins by scores, labels by paths
         return out
 
     def _stitch(self, tracks: list[Track]) -> list[Track]:
@@ -480,14 +490,14 @@ class Pipeline:
                 tracks = [done.get(t.id, t) for t in tracks]
         return tracks
 
-    def _offline_phones(self, tracks: list[Track]) -> list[Track]:
+    def _offline_phones(self, tracks: list[Track], method: str) -> list[Track]:
         """Re-decide every track's phone from its whole observed life
-        (`trackfuse.association.phone_paths` or `.offline`, by `offline_method`)."""
+        (`trackfuse.association.phone_paths` for "paths", `.offline` for "scores")."""
         from trackfuse.association import offline
 
         tables = offline.phone_frame_tables(self._phone_frames, self._times)
         fps = self.matcher.frame_rate
-        if self.config.offline_method == "paths":
+        if method == "paths":
             from trackfuse.association import phone_paths as pp
 
             pcfg = pp.PathConfig()

@@ -256,18 +256,25 @@ def build_corpus(
 def matcher_overrides(overrides: Mapping[str, object]) -> Iterator[None]:
     """Within the block, a PhoneMatcher built without a config gets MatcherConfig(**overrides)
     (keys "offline.FIELD" go to the `association.offline.OfflineConfig` the pipeline builds,
-    "paths.FIELD" to its `association.phone_paths.PathConfig`)."""
+    "paths.FIELD" to its `association.phone_paths.PathConfig`, "pipeline.FIELD" to the
+    `PipelineConfig` that `trackfuse.run.build_pipeline` makes)."""
     from trackfuse.association import matcher as M
     from trackfuse.association import offline as O
     from trackfuse.association import phone_paths as PP
 
     off = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("offline.")}
     pth = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("paths.")}
-    mat = {k: v for k, v in overrides.items() if not k.startswith(("offline.", "paths."))}
+    pip = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("pipeline.")}
+    mat = {k: v for k, v in overrides.items()
+           if not k.startswith(("offline.", "paths.", "pipeline."))}  # fmt: skip
     cfg = M.MatcherConfig(**mat)  # fails early on a bad field
     O.OfflineConfig(**off)
     PP.PathConfig(**pth)
+    import trackfuse.run as RUN
+
+    RUN.PipelineConfig(**pip)
     orig, orig_off, orig_path = M.PhoneMatcher.__init__, O.OfflineConfig, PP.PathConfig
+    orig_pipe = RUN.PipelineConfig
 
     def init(self, config=None, **kw):  # noqa: ANN001, ANN003, ANN202
         orig(self, config if config is not None else cfg, **kw)
@@ -283,11 +290,18 @@ def matcher_overrides(overrides: Mapping[str, object]) -> Iterator[None]:
 
     if off:
         O.OfflineConfig = offline_config  # type: ignore[assignment,misc]
+
+    def pipeline_config(**kw):  # noqa: ANN003, ANN202
+        return orig_pipe(**{**kw, **pip})
+
     if pth:
         PP.PathConfig = path_config  # type: ignore[assignment,misc]
+    if pip:
+        RUN.PipelineConfig = pipeline_config  # type: ignore[assignment,misc]
     try:
         yield
     finally:
+        RUN.PipelineConfig = orig_pipe  # type: ignore[misc]
         M.PhoneMatcher.__init__ = orig  # type: ignore[method-assign]
         O.OfflineConfig = orig_off  # type: ignore[misc]
         PP.PathConfig = orig_path  # type: ignore[misc]
