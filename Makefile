@@ -30,6 +30,7 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run --out runs/bench
 	$(BIN)/python -m benchmarks.memory --minutes 30 --out runs/bench
 	$(BIN)/python -m benchmarks.sim_stats > runs/bench/sim_stats.json
+	$(BIN)/python -m benchmarks.phone_paths --minutes 30 --out runs/bench
 
 # The peer trackers (roboflow trackers 2.6.1) live in their own venv: they pull GUI OpenCV.
 bench-peers:

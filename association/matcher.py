@@ -208,6 +208,17 @@ class MatcherConfig(Config):
         }
 
 
+#: MatcherConfig overrides for phones whose FTM may read a constant offset (Android RTT
+#: without a per-device calibration reads 1.5-2.5 m long, trackfuse.sim.ftm_error): the
+#: offset's prior interval and the camera range std's growth with distance, chosen on the
+#: real-trajectory corpus' tune split (docs/phone-identity.md). `trackfuse track
+#: --uncalibrated-phones` applies them.
+UNCALIBRATED_PHONES: dict[str, object] = {
+    "ftm_offset_range_m": (-0.3, 3.0),
+    "depth_rel_std_per_m": 0.005,
+}
+
+
 def range_cost_configs(cfg: MatcherConfig) -> tuple[C.RangeCostConfig, C.RangeCostConfig]:
     """The `costs.RangeCostConfig` of the range term and of the range-bias term for matcher
     settings `cfg`: the range term with `range_loss_scale` and `nlos_excess_m`, the bias term

@@ -209,21 +209,22 @@ def _reduce(body: F64, how: str) -> F64:
 
 
 def _track_arrays(
-    tracks: Sequence[Track], n_frames: int, camera: geo.CameraLike, receiver_height_m: float | None
-) -> tuple[F64, F64]:
-    """(N, F) range m and (N, F, 2) ground positions m on the frame grid, NaN where the track
-    is not observed."""
+    tracks: Sequence[Track], n_frames: int, camera: geo.CameraLike,
+    receiver_height_m: float | None, start: int = 0,
+) -> tuple[F64, F64]:  # fmt: skip
+    """(N, F) range m and (N, F, 2) ground positions m on frame rows start .. start + F - 1
+    (0-based), NaN where the track is not observed."""
     n = len(tracks)
     rng = np.full((n, n_frames), np.nan)
     pos = np.full((n, n_frames, 2), np.nan)
     for i, tr in enumerate(tracks):
-        obs = (tr.states == State.OBSERVED) & (tr.frames >= 1) & (tr.frames <= n_frames)
+        row = tr.frames - 1 - start
+        obs = (tr.states == State.OBSERVED) & (row >= 0) & (row < n_frames)
         if not obs.any():
             continue
         lay = tr.layouts[obs]
-        cols = tr.frames[obs] - 1
-        rng[i, cols] = geo.track_range(lay, camera, receiver_height_m)
-        pos[i, cols] = geo.ground_positions(lay, camera)
+        rng[i, row[obs]] = geo.track_range(lay, camera, receiver_height_m)
+        pos[i, row[obs]] = geo.ground_positions(lay, camera)
     return rng, pos
 
 
@@ -258,11 +259,21 @@ def _log_somebody(y: F64, r_win: F64, sigma: F64, observed: NDArray[np.bool_], c
     return np.log((1.0 - cfg.floor_share) * dens + cfg.floor_share / r_max)
 
 
+def _phone_motion(imu: F64, times: F64, frame_rate: float, cfg: PathConfig) -> tuple[F64, F64]:
+    """The phones' moving probability (gait energy) and heading change over the motion
+    window, (P, F) each, on the whole frame grid (trailing windows need the past)."""
+    m = max(2, int(round(cfg.motion_window_s * frame_rate)))
+    p_p = C.moving_probability(imf.gait_energy(imu, m), 0.7, 0.25)
+    return p_p, imf.phone_heading_change(imu, times, m)
+
+
 def _motion_llr(
-    pos: F64, times: F64, imu: F64, frame_rate: float, edges: NDArray[np.int64], cfg: PathConfig
-) -> F64:
-    """(N, P, K) motion + turn evidence per window, in units of 10 Hz frames."""
-    n, p, k = pos.shape[0], imu.shape[0], len(edges) - 1
+    pos: F64, times: F64, p_p: F64, p_turn: F64, frame_rate: float, edges: NDArray[np.int64],
+    cfg: PathConfig,
+) -> F64:  # fmt: skip
+    """(N, P, K) motion + turn evidence per window, in units of 10 Hz frames; pos (N, F, 2)
+    and the phones' `_phone_motion` (P, F) on the same F frames, `edges` their windows."""
+    n, p, k = pos.shape[0], p_p.shape[0], len(edges) - 1
     out = np.zeros((n, p, k))
     if (cfg.motion_weight <= 0 and cfg.turn_weight <= 0) or n == 0 or p == 0:
         return out
@@ -271,7 +282,6 @@ def _motion_llr(
     per_frame = 10.0 / frame_rate
     if cfg.motion_weight > 0:
         p_t = C.moving_probability(speed, 0.4, 0.15)
-        p_p = C.moving_probability(imf.gait_energy(imu, m), 0.7, 0.25)  # (P, F)
         valid = np.isfinite(p_t)[:, None] & np.isfinite(p_p)[None]
         z = np.where(valid, (p_t[:, None] - p_p[None]) / 0.25, 0.0)
         ll = np.where(valid, C.NULL_COSTS["motion"] - C.robust_loss(z, 2.0), np.nan)
@@ -279,21 +289,21 @@ def _motion_llr(
     if cfg.turn_weight > 0 and pos.shape[1] > m:
         tt = np.full_like(heading, np.nan)
         tt[:, m:] = imf.wrap_angle(heading[:, m:] - heading[:, :-m])
-        pt = imf.phone_heading_change(imu, times, m)  # (P, F)
         ok = np.isfinite(tt) & (np.nan_to_num(speed) >= 0.5)
-        valid = ok[:, None] & np.isfinite(pt)[None]
-        z = np.where(valid, imf.wrap_angle(tt[:, None] - pt[None]) / 0.5, 0.0)
+        valid = ok[:, None] & np.isfinite(p_turn)[None]
+        z = np.where(valid, imf.wrap_angle(tt[:, None] - p_turn[None]) / 0.5, 0.0)
         ll = np.where(valid, C.NULL_COSTS["turn"] - C.robust_loss(z, 2.0), np.nan)
         out += cfg.turn_weight * per_frame * np.nan_to_num(_window_reduce(ll, edges, "sum"))
     return out
 
 
 def _learned_llr(
-    rng: F64, pos: F64, times: F64, tables, edges: NDArray[np.int64], observed: NDArray[np.bool_],
-    frame_rate: float,
+    rng: F64, pos: F64, times: F64, tables, f0: int, f1: int,  # noqa: ANN001
+    edges: NDArray[np.int64], observed: NDArray[np.bool_], frame_rate: float,
 ) -> F64:  # fmt: skip
     """(N, P, K) `association.learned_match` LLR of a window of its own length centred on each
-    of ours, shared out by our window's share of it."""
+    of ours, shared out by our window's share of it; rng, pos, times on frames f0 .. f1 - 1 of
+    the tables' grid, `edges` their windows."""
     from trackfuse.association.learned_match import pair_series
 
     lm = _learned_model()
@@ -302,7 +312,7 @@ def _learned_llr(
     if n == 0 or p == 0:
         return out
     lag = max(1, round(lm.motion_s * frame_rate))
-    s = pair_series(times, rng, pos, tables.imu, tables.ftm[..., 0], lag)
+    s = pair_series(times, rng, pos, tables.imu[:, f0:f1], tables.ftm[:, f0:f1, 0], lag)
     half = int(round(lm.window_s * frame_rate / 2))
     share = float(np.mean(np.diff(edges))) / max(1.0, 2.0 * half)
     for w in range(k):
@@ -363,6 +373,69 @@ def _forward_backward(e: F64, switch: float, untracked: float) -> tuple[F64, F64
     return post, logz
 
 
+#: float64 numbers per offset-grid pass of the forward-backward (bounds memory on long runs)
+_GRID_BUDGET = 4_000_000
+#: tracks whose per-frame evidence is computed together (bounds memory on long runs)
+_TRACK_BLOCK = 32
+
+
+def _evidence(
+    tracks: Sequence[Track], tables, ftm: F64, camera: geo.CameraLike,  # noqa: ANN001
+    receiver_height_m: float | None, edges: NDArray[np.int64], frame_rate: float,
+    cfg: PathConfig,
+) -> dict:  # fmt: skip
+    """Per (track, phone, window): the window median of ftm - r_track "med" (N, P, K), the
+    track's window median range "r_win" (N, K) and observed frames "count" (N, K), the motion
+    (+ learned) evidence "motion" (N, P, K), and "r_max" (m, the ranges' reach). Computed in
+    blocks of `_TRACK_BLOCK` tracks over the frames they span, so memory grows with tracks x
+    windows, not tracks x frames."""
+    times = np.asarray(tables.times, dtype=np.float64)
+    n, p, k = len(tracks), ftm.shape[0], len(edges) - 1
+    med = np.full((n, p, k), np.nan)
+    r_win = np.full((n, k), np.nan)
+    count = np.zeros((n, k))
+    motion = np.zeros((n, p, k))
+    r_top = -np.inf
+    if n == 0 or k == 0:
+        return {"med": med, "r_win": r_win, "count": count, "motion": motion, "r_max": 50.0}
+    imu = np.asarray(tables.imu, np.float64)
+    p_p, p_turn = _phone_motion(imu, times, frame_rate, cfg) if p else (ftm, ftm)
+    first = np.array([int(t.frames[0]) if len(t.frames) else 1 for t in tracks]) - 1
+    last = np.array([int(t.frames[-1]) if len(t.frames) else 1 for t in tracks]) - 1
+    order = np.argsort(first, kind="stable")
+    n_f = len(times)
+    for b0 in range(0, n, _TRACK_BLOCK):
+        rows = order[b0 : b0 + _TRACK_BLOCK]
+        fa = int(np.clip(first[rows].min(), 0, n_f - 1))
+        fb = int(np.clip(last[rows].max(), 0, n_f - 1))
+        wa = int(np.searchsorted(edges, fa, side="right")) - 1
+        wb = int(np.searchsorted(edges, fb, side="right")) - 1
+        wa, wb = max(0, wa), min(k - 1, max(wa, wb))
+        f0, f1 = int(edges[wa]), int(edges[wb + 1])
+        sub = edges[wa : wb + 2] - f0
+        blk = [tracks[i] for i in rows]
+        rng, pos = _track_arrays(blk, f1 - f0, camera, receiver_height_m, start=f0)
+        if np.isfinite(rng).any():
+            r_top = max(r_top, float(np.nanmax(rng)))
+        with np.errstate(invalid="ignore"):
+            med[rows, :, wa : wb + 1] = _window_reduce(ftm[None, :, f0:f1] - rng[:, None], sub,
+                                                       "median")  # fmt: skip
+        r_win[rows, wa : wb + 1] = _window_reduce(rng, sub, "median")
+        count[rows, wa : wb + 1] = _window_reduce(np.where(np.isfinite(rng), 1.0, np.nan), sub,
+                                                  "count")  # fmt: skip
+        if p:
+            mo = _motion_llr(pos, times[f0:f1], p_p[:, f0:f1], p_turn[:, f0:f1], frame_rate,
+                             sub, cfg)  # fmt: skip
+            if cfg.learned_weight > 0:
+                obs = count[rows, wa : wb + 1] > 0
+                mo = mo + cfg.learned_weight / max(cfg.temper, 1e-9) * _learned_llr(
+                    rng, pos, times[f0:f1], tables, f0, f1, sub, obs, frame_rate
+                )
+            motion[rows, :, wa : wb + 1] = mo
+    r_max = r_top * 1.5 + 5.0 if np.isfinite(r_top) else 50.0
+    return {"med": med, "r_win": r_win, "count": count, "motion": motion, "r_max": r_max}
+
+
 def phone_posteriors(
     tracks: Sequence[Track],
     tables,  # noqa: ANN001  (association.offline.PhoneTables)
@@ -386,63 +459,63 @@ def phone_posteriors(
     edges = _window_edges(n_frames, frame_rate, cfg.window_s)
     k = len(edges) - 1
     ids = np.array([t.id for t in tracks], dtype=np.int64)
-    rng, pos = _track_arrays(tracks, n_frames, camera, receiver_height_m)
-    observed = _window_reduce(rng, edges, "count") > 0 if n else np.zeros((0, k), bool)
     lo, hi = cfg.offset_range_m
     grid = np.arange(lo, hi + 1e-9, cfg.offset_step_m) if hi > lo else np.array([lo])
+    ftm = np.asarray(tables.ftm[..., 0], dtype=np.float64).reshape(p, n_frames)  # (P, F)
+    age = np.asarray(tables.age, dtype=np.float64).reshape(p, n_frames)
+    fresh = np.isfinite(ftm) & (ftm > 0) & np.isfinite(age) & (age <= max(0.25, 1.5 / frame_rate))
+    ftm = np.where(fresh, ftm, np.nan)
+    ev = _evidence(tracks, tables, ftm, camera, receiver_height_m, edges, frame_rate, cfg)
+    observed = ev["count"] > 0  # (N, K)
     if p == 0 or k == 0:
         z = np.zeros(p)
         return PhonePosterior(ids, list(tables.ids), edges, np.zeros((p, k, n + 1)), observed,
                               z, z, z)  # fmt: skip
-    ftm = np.asarray(tables.ftm[..., 0], dtype=np.float64)  # (P, F)
-    age = np.asarray(tables.age, dtype=np.float64)
-    fresh = np.isfinite(ftm) & (ftm > 0) & np.isfinite(age) & (age <= max(0.25, 1.5 / frame_rate))
-    ftm = np.where(fresh, ftm, np.nan)
     n_read = _window_reduce(np.where(fresh, 1.0, np.nan), edges, "count")  # (P, K)
-    with np.errstate(invalid="ignore"):
-        resid = ftm[None] - rng[:, None]  # (N, P, F)
-    med = _window_reduce(resid, edges, "median")  # (N, P, K)
-    r_win = _window_reduce(rng, edges, "median")  # (N, K)
-    obs_s = _window_reduce(np.where(np.isfinite(rng), 1.0, np.nan), edges, "count") / frame_rate
-    n_depth = np.maximum(1.0, obs_s * cfg.depth_samples_per_s)  # (N, K)
+    med, r_win, motion = ev["med"], ev["r_win"], ev["motion"]
+    n_depth = np.maximum(1.0, ev["count"] / frame_rate * cfg.depth_samples_per_s)  # (N, K)
     rel = cfg.depth_rel_std + cfg.depth_rel_std_per_m * np.nan_to_num(r_win)
     var_d = (rel * np.nan_to_num(r_win)) ** 2 / n_depth  # (N, K)
     var = (
         cfg.multipath_std_m**2 + var_d[:, None] + cfg.white_std_m**2 / np.maximum(n_read, 1.0)[None]
     )  # (N, P, K)
     sigma = np.sqrt(np.maximum(var, 1e-6))
-    motion = _motion_llr(pos, times, np.asarray(tables.imu, np.float64), frame_rate, edges, cfg)
-    if cfg.learned_weight > 0:
-        motion = motion + cfg.learned_weight / max(cfg.temper, 1e-9) * _learned_llr(
-            rng, pos, times, tables, edges, observed, frame_rate
-        )
     has = np.isfinite(med)
     post = np.zeros((p, k, n + 1))
     off_m = np.zeros(p)
     off_s = np.zeros(p)
     logev = np.zeros(p)
     ftm_med = _window_reduce(ftm, edges, "median")  # (P, K)
-    r_max = float(np.nanmax(rng)) * 1.5 + 5.0 if np.isfinite(rng).any() else 50.0
+    r_max = ev["r_max"]
+    chunk = max(1, int(_GRID_BUDGET // max(1, k * (n + 1))))  # offsets per pass (memory)
     for j in range(p):
-        mj = med[:, j]  # (N, K)
-        same = _log_same(mj[None] - grid[:, None, None], sigma[None, :, j], cfg, r_max)  # (B, N, K)
-        y = ftm_med[j][None] - grid[:, None]  # (B, K)
-        other = _log_somebody(y, r_win, sigma[:, j], observed, cfg, r_max)  # (B, K)
-        other = np.where(np.isfinite(other), other, 0.0)  # no reading: the same for all
-        llr = same - other[:, None, :]
-        llr = np.where(has[None, :, j], llr, 0.0) + motion[None, :, j]
-        llr = np.where(observed[None], cfg.temper * llr, 0.0)
-        # absolute log-likelihoods: "not tracked" (and every unobserved track) explains the
-        # reading by the somebody-else density, which depends on the offset b too
-        e = np.concatenate([llr.transpose(0, 2, 1), np.zeros((len(grid), k, 1))], axis=2)
-        e = e + other[:, :, None]
-        pb, lz = _forward_backward(e, cfg.switch_prob, cfg.untracked_prior)
-        wb = np.exp(lz - lz.max())
+        acc = np.zeros((k, n + 1))
+        lz_all = np.empty(len(grid))
+        top = -np.inf
+        for g0 in range(0, len(grid), chunk):
+            g = grid[g0 : g0 + chunk]
+            same = _log_same(med[:, j][None] - g[:, None, None], sigma[None, :, j], cfg, r_max)
+            y = ftm_med[j][None] - g[:, None]  # (b, K)
+            other = _log_somebody(y, r_win, sigma[:, j], observed, cfg, r_max)  # (b, K)
+            other = np.where(np.isfinite(other), other, 0.0)  # no reading: the same for all
+            llr = same - other[:, None, :]
+            llr = np.where(has[None, :, j], llr, 0.0) + motion[None, :, j]
+            llr = np.where(observed[None], cfg.temper * llr, 0.0)
+            # absolute log-likelihoods: "not tracked" (and every unobserved track) explains
+            # the reading by the somebody-else density, which depends on the offset b too
+            e = np.concatenate([llr.transpose(0, 2, 1), np.zeros((len(g), k, 1))], axis=2)
+            e = e + other[:, :, None]
+            pb, lz = _forward_backward(e, cfg.switch_prob, cfg.untracked_prior)
+            lz_all[g0 : g0 + len(g)] = lz
+            m = max(top, float(lz.max()))
+            acc = acc * np.exp(top - m) + np.einsum("b,bks->ks", np.exp(lz - m), pb)
+            top = m
+        wb = np.exp(lz_all - lz_all.max())
         wb /= wb.sum()
-        post[j] = np.einsum("b,bks->ks", wb, pb)
+        post[j] = acc / acc.sum(axis=1, keepdims=True)
         off_m[j] = float(wb @ grid)
         off_s[j] = float(np.sqrt(max(wb @ (grid - off_m[j]) ** 2, 0.0)))
-        logev[j] = float(lz.max() + np.log(np.mean(np.exp(lz - lz.max()))))
+        logev[j] = float(lz_all.max() + np.log(np.mean(np.exp(lz_all - lz_all.max()))))
     return PhonePosterior(ids, list(tables.ids), edges, post, observed, off_m, off_s, logev)
 
 

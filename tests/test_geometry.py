@@ -115,6 +115,29 @@ def test_ground_motion_speed_and_heading():
         ground_motion(np.zeros((3, 2)), t[:3])
 
 
+def test_ground_motion_matches_the_definition_with_gaps():
+    """Each frame's velocity from the latest valid frame at least baseline_s older, else the
+    earliest valid one before it: checked against a direct loop on gappy, uneven tracks."""
+    rng = np.random.default_rng(5)
+    n, t_len, base = 4, 60, 0.8
+    times = np.cumsum(rng.uniform(0.03, 0.3, t_len))
+    pos = rng.normal(size=(n, t_len, 2)).cumsum(1)
+    pos[rng.random((n, t_len)) < 0.4] = np.nan
+    speed, head = ground_motion(pos, times, baseline_s=base)
+    for i in range(n):
+        valid = np.flatnonzero(np.isfinite(pos[i]).all(-1))
+        for k in range(t_len):
+            old = [j for j in valid if j < k and times[j] <= times[k] - base + 1e-9]
+            first = [j for j in valid if j < k]
+            j = old[-1] if old else (first[0] if first else None)
+            if j is None or k not in valid:
+                assert np.isnan(speed[i, k])
+                continue
+            v = (pos[i, k] - pos[i, j]) / (times[k] - times[j])
+            assert speed[i, k] == pytest.approx(np.hypot(*v))
+            assert head[i, k] == pytest.approx(np.arctan2(v[1], v[0]))
+
+
 def test_range_from_a_receiver_below_the_camera():
     rng = np.random.default_rng(3)
     pts = np.stack([rng.uniform(-8, 8, 20), rng.uniform(2, 3.5, 20), rng.uniform(3, 30, 20)], -1)

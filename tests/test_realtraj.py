@@ -69,3 +69,19 @@ def test_curve_end_to_end(tmp_path):
     table = rt.results_table(res)
     assert "IDP against owner coverage" in table and "| 0.99 |" in table
     assert rt.plot_curves(res, tmp_path / "c.png").stat().st_size > 1000
+
+
+@pytest.mark.skipif(not HAVE, reason="shared/data (MOTChallenge ground truth) absent")
+def test_cli_uncalibrated_phones_is_the_experiments_setting(tmp_path):
+    """`trackfuse track --uncalibrated-phones` gives exactly the run the real-trajectory
+    experiment makes with `REAL_MATCHER` (so its tables are plain `trackfuse track` runs)."""
+    from trackfuse.cli import main
+
+    seq = rt.build_sequence("TUD-Stadtmitte", tmp_path / "c", models=("uncalibrated-correlated",))
+    seq_dir = seq["uncalibrated-correlated"]
+    with rt.matcher_overrides(rt.REAL_MATCHER):
+        rt.run_one(seq_dir, tmp_path / "exp")
+    args = ["track", str(seq_dir), "--detector", "file", "--no-progress", "--out"]
+    assert main([*args, str(tmp_path / "cli"), "--uncalibrated-phones"]) == 0
+    exp = (tmp_path / "exp" / "tracks.csv").read_bytes()
+    assert (tmp_path / "cli" / "tracks.csv").read_bytes() == exp

@@ -261,17 +261,18 @@ def ground_motion(
     if baseline_s <= 0:
         raise ValueError(f"baseline_s must be positive, got {baseline_s}")
     valid = np.isfinite(pos).all(axis=-1)  # (N, T)
-    tv = np.where(valid, tt, np.nan)
     # For each (n, k): index j < k of the latest valid frame with t_j <= t_k - baseline,
-    # else the earliest valid frame before k.
-    dt = tt[:, :, None] - tv[:, None, :]  # (N, T_k, T_j)
-    before = np.arange(t_len)[None, :] < np.arange(t_len)[:, None]  # j < k
-    with np.errstate(invalid="ignore"):
-        old_enough = (dt >= baseline_s - 1e-9) & before[None]
-        any_valid_before = np.isfinite(dt) & before[None]
-    j_old = np.where(old_enough, np.arange(t_len)[None, None, :], -1).max(axis=-1)
-    j_first = np.where(any_valid_before, np.arange(t_len)[None, None, :], t_len).min(axis=-1)
-    j = np.where(j_old >= 0, j_old, j_first)
+    # else the earliest valid frame before k: a binary search per row (O(T log T), not the
+    # (T, T) table of every pair, so hour-long tracks fit in memory).
+    j = np.full((n, t_len), t_len, dtype=np.int64)
+    for i in range(n):
+        vi = np.flatnonzero(valid[i])
+        if len(vi) == 0:
+            continue
+        p = np.searchsorted(tt[i, vi], tt[i] - baseline_s + 1e-9, side="right") - 1
+        j_old = np.where(p >= 0, vi[np.clip(p, 0, None)], -1)
+        j_first = np.where(vi[0] < np.arange(t_len), vi[0], t_len)
+        j[i] = np.where(j_old >= 0, j_old, j_first)
     has = (j < t_len) & valid
     jc = np.clip(j, 0, t_len - 1)
     rows = np.arange(n)[:, None]

@@ -351,6 +351,7 @@ def build_pipeline(
     calibrate: str = "auto",
     detect_every: int = 1,
     progress: bool = False,
+    matcher_config: Any = None,  # noqa: ANN401  (an association.matcher.MatcherConfig)
 ) -> Pipeline:
     """A Pipeline sized to an open `Sequence`.
 
@@ -363,6 +364,7 @@ def build_pipeline(
         checkpoint: for ltrajdiff, a checkpoint instead of the shipped weights.
         max_gap_s: longest gap filled (default: 15 s with phones, else the track buffer).
         lag_frames, stitch: `PipelineConfig.lag_frames`, `.stitch_by_motion`.
+        matcher_config: the phone matcher's `MatcherConfig` (None: its defaults).
         samples, seed: the learned filler's samples per window and seed.
         tracker_config: a `TrackerConfig` (default `TrackerConfig()`).
         score_norm: auto | rank | none, see trackfuse.detectors.files.normalize_scores.
@@ -421,8 +423,9 @@ def build_pipeline(
     matcher = None
     if use_phones:
         matcher = PhoneMatcher(
-            camera=seq.camera, image_size=info.image_size, frame_rate=info.frame_rate
-        )
+            matcher_config, camera=seq.camera, image_size=info.image_size,
+            frame_rate=info.frame_rate,
+        )  # fmt: skip
     inf = make_infiller(
         spec, max_gap_s=gap, samples=samples, seed=seed, checkpoint=ckpt, camera=seq.camera,
     )  # fmt: skip
@@ -558,6 +561,14 @@ def write_heading(out_dir: str | Path, tracks: list[Track], seq: Any) -> Path | 
     return write_heading_json(Path(out_dir) / "heading.json", cal)
 
 
+def _matcher_config(uncalibrated: bool) -> Any:  # noqa: ANN401
+    if not uncalibrated:
+        return None
+    from trackfuse.association.matcher import UNCALIBRATED_PHONES, MatcherConfig
+
+    return MatcherConfig(**UNCALIBRATED_PHONES)  # type: ignore[arg-type]
+
+
 def track_sequence(
     source: Any,  # noqa: ANN401  (a path: video, image folder, sequence folder; or a Sequence)
     out_dir: str | Path,
@@ -583,6 +594,7 @@ def track_sequence(
     calibrate: str = "auto",
     detect_every: int = 1,
     save_as: str | Path | None = None,
+    uncalibrated_phones: bool = False,
 ) -> TrackRun:
     """Track one input; write out_dir/tracks.txt, tracks.csv, heading.json (with phone logs,
     `write_heading`) (+ annotated.mp4, and calibration.json when the camera was
@@ -592,7 +604,10 @@ def track_sequence(
     (`trackfuse.io.media.open_input`, with `fps`, `phone_logs` (a folder) or `imu` / `wifi`,
     and `camera`) or an open Sequence; `track_buffer_s` overrides the tracker config's
     buffer; `video` also renders the annotated video (frames from the input, or a black
-    canvas); `save_as` writes the input out as a sequence folder (`save_sequence`).
+    canvas); `save_as` writes the input out as a sequence folder (`save_sequence`);
+    `uncalibrated_phones` tells the online matcher the phones' FTM may read a constant offset
+    (`association.matcher.UNCALIBRATED_PHONES`; the offline phone paths estimate each phone's
+    offset either way).
 
     Raises:
         FileNotFoundError: an input that does not exist; a checkpoint that is absent.
@@ -616,6 +631,7 @@ def track_sequence(
             detector=detector, infill=infill, phones=phones, checkpoint=checkpoint,
             max_gap_s=max_gap_s, depth=depth, tracker_config=cfg, lag_frames=lag_frames,
             score_norm=score_norm, stitch=stitch, detect_every=detect_every,
+            matcher_config=_matcher_config(uncalibrated_phones),
         )  # fmt: skip
         pipe = build_pipeline(seq, calibrate=calibrate, progress=progress, **opts)
         recorder = None

@@ -154,6 +154,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-phones", dest="phones", action="store_false", help=argparse.SUPPRESS)
     p.add_argument(
+        "--uncalibrated-phones",
+        action="store_true",
+        help="the phones' FTM may read a constant offset (most Android phones: 1.5-2.5 m long "
+        "without a per-device calibration): the online matcher compares the shape of the "
+        "range over time instead of its absolute value (the offline assignment estimates each "
+        "phone's offset either way)",
+    )
+    p.add_argument(
         "--max-gap-s",
         type=float,
         default=None,
@@ -240,6 +248,7 @@ def run_track(args: argparse.Namespace) -> int:
         "calibrate": args.calibrate,
         "detect_every": args.detect_every,
         "save_as": args.save_sequence,
+        "uncalibrated_phones": args.uncalibrated_phones,
     }
     jobs = [(str(s), str(o), kw) for s, o in zip(seqs, outs)]
     show = not args.no_progress and len(jobs) > 1

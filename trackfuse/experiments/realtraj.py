@@ -57,6 +57,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trackfuse.association.matcher import UNCALIBRATED_PHONES
 from trackfuse.io import datasets as ds
 from trackfuse.sim.ftm_error import (
     FTM_MODELS,
@@ -330,7 +331,9 @@ CALIBRATE = "auto"  # the tracker's self-calibration (`--calibrate`)
 #: the matcher settings for phones that may be uncalibrated (the online matcher's FTM offset
 #: interval and depth std growth; chosen on TUNE), used by `trackfuse experiments association
 #: --real` unless overridden
-REAL_MATCHER: dict[str, object] = {"ftm_offset_range_m": [-0.3, 3.0], "depth_rel_std_per_m": 0.005}
+REAL_MATCHER: dict[str, object] = {
+    k: list(v) if isinstance(v, tuple) else v for k, v in UNCALIBRATED_PHONES.items()
+}
 #: the IDP-vs-coverage curve's PathConfig.accept values (the default 0.8 is the main run)
 CURVE_ACCEPTS: tuple[float, ...] = (0.5, 0.7, 0.9, 0.95)
 
