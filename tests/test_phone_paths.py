@@ -142,3 +142,9 @@ def test_learned_term_is_used() -> None:
     b = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps, config=pp.PathConfig(learned_weight=1.0))
     assert not np.allclose(a.log_evidence, b.log_evidence)
     assert pp.assign_from_posteriors(trs, b, frame_rate=fps) == {1: "p0"}
+
+
+def test_join_veto_is_bounded_and_off_by_default() -> None:
+    assert pp.PathConfig().join_veto == 0.0
+    with pytest.raises(ValueError, match="join_veto"):
+        pp.PathConfig(join_veto=1.5)

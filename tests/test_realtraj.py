@@ -85,3 +85,20 @@ def test_cli_uncalibrated_phones_is_the_experiments_setting(tmp_path):
     assert main([*args, str(tmp_path / "cli"), "--uncalibrated-phones"]) == 0
     exp = (tmp_path / "exp" / "tracks.csv").read_bytes()
     assert (tmp_path / "cli" / "tracks.csv").read_bytes() == exp
+
+
+@pytest.mark.skipif(not HAVE, reason="shared/data (MOTChallenge ground truth) absent")
+def test_offline_methods_end_to_end(tmp_path):
+    """Every offline phone assignment runs end to end; the paths' veto of the greedy joins
+    (hybrid with join_veto) never gives more phone-carrying frames than plain hybrid."""
+    seq = rt.build_sequence("TUD-Stadtmitte", tmp_path / "c", models=("uncalibrated-correlated",))
+    seq_dir = seq["uncalibrated-correlated"]
+    got = {}
+    for name, ov in {"hybrid": {}, "veto": {"paths.join_veto": 0.95},
+                     "paths": {"pipeline.offline_method": "paths"},
+                     "scores": {"pipeline.offline_method": "scores"}}.items():  # fmt: skip
+        with rt.matcher_overrides({**rt.REAL_MATCHER, **ov}):
+            got[name] = rt.run_one(seq_dir, tmp_path / name)
+    frames = {k: v.get("phone_assigned_track_frames", 0.0) for k, v in got.items()}
+    assert frames["veto"] <= frames["hybrid"]
+    assert all(0.0 <= v.get("phone_IDP", 1.0) <= 1.0 for v in got.values())

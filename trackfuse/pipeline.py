@@ -458,7 +458,7 @@ class Pipeline:
         )
         method = self.config.offline_method
         if offline:
-            out = self._offline_phones(out, "scores" if method == "hybrid" else method)
+            out = self._offline_phones(out, "scores-vetoed" if method == "hybrid" else method)
         if self.config.stitch_by_phone or self.config.stitch_by_motion:
             out = self._stitch(out)
         if offline and method == "hybrid":
@@ -523,6 +523,20 @@ class Pipeline:
                 tracks, tables, self.matcher.camera, config=cfg, frame_rate=fps
             )
             got = offline.assign_phones(tracks, scores, tables.ids, config=cfg, frame_rate=fps)
+            if method == "scores-vetoed":  # the paths veto the joins they find unlikely
+                from trackfuse.association import phone_paths as pp
+
+                pcfg = pp.PathConfig()
+                if pcfg.join_veto > 0 and got:
+                    post = pp.phone_posteriors(
+                        tracks, tables, self.matcher.camera, frame_rate=fps, config=pcfg,
+                        receiver_height_m=self.matcher.config.receiver_height_m,
+                    )  # fmt: skip
+                    sc = post.track_scores()
+                    row = {int(t): i for i, t in enumerate(post.track_ids)}
+                    col = {p: j for j, p in enumerate(post.phone_ids)}
+                    got = {tid: ph for tid, ph in got.items()
+                           if sc[row[tid], col[ph]] >= pcfg.join_veto}  # fmt: skip
         return [dataclasses.replace(t, phone_id=got.get(t.id)) for t in tracks]
 
     def flush(self) -> list[FrameResult]:
