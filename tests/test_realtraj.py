@@ -102,3 +102,29 @@ def test_offline_methods_end_to_end(tmp_path):
     frames = {k: v.get("phone_assigned_track_frames", 0.0) for k, v in got.items()}
     assert frames["veto"] <= frames["hybrid"]
     assert all(0.0 <= v.get("phone_IDP", 1.0) <= 1.0 for v in got.values())
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not HAVE, reason="shared/data (MOTChallenge ground truth) absent")
+def test_experiments_association_real_cli(tmp_path):
+    """`trackfuse experiments association --real` on one tune sequence, with the learned
+    comparison: the table, JSON and curve plot are written (minutes: `make test-slow`)."""
+    from trackfuse.cli import main
+
+    corpus = tmp_path / "corpus"
+    rt.build_sequence("TUD-Stadtmitte", corpus, models=("uncalibrated-correlated",))
+    (corpus / "split.json").write_text('{"tune": ["TUD-Stadtmitte"], "test": []}\n')
+    out = tmp_path / "out"
+    argv = [
+        "experiments",
+        "association",
+        "--real",
+        str(corpus),
+        "--out",
+        str(out),
+        "--split",
+        "tune",
+    ]
+    assert main(argv) == 0
+    assert (out / "real_curve.png").stat().st_size > 1000
+    assert "IDP against owner coverage" in (out / "real.md").read_text()

@@ -501,6 +501,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="with --real: the split to report (default test; tune on tune)")  # fmt: skip
     p.add_argument("--models", nargs="+", default=["uncalibrated-correlated"],
                    help="with --real: the FTM sensor models (trackfuse.sim.ftm_error)")  # fmt: skip
+    p.add_argument(
+        "--learned", action="store_true",
+        help="with --real: also the small learned matching function against the physics one "
+        "with ground-truth tracks (trackfuse.experiments.learned_match.compare; OUT/learned/)",
+    )  # fmt: skip
     p.set_defaults(handler=_run)
 
 
@@ -517,7 +522,13 @@ def _run_real(args: argparse.Namespace) -> int:
                       overrides=rt.REAL_MATCHER, accepts=rt.CURVE_ACCEPTS)  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     (out / "real.json").write_text(json.dumps(res, indent=1) + "\n")
-    (out / "real.md").write_text(rt.results_table(res))
+    table = rt.results_table(res)
+    if args.learned:
+        from trackfuse.experiments.learned_match import compare
+
+        compare(corpus, out / "learned")
+        table += "\n" + (out / "learned" / "learned_match.md").read_text()
+    (out / "real.md").write_text(table)
     rt.plot_curves(res, out / "real_curve.png")
     print(f"association (real trajectories, {args.split}) -> {out}/real.md")
     return 0
