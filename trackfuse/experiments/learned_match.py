@@ -296,7 +296,7 @@ class TrainProtocol:
 def _sim_streams(
     split: str, presets: Sequence[str], n: int, frames: int | None
 ) -> list[SceneStream]:
-    from trackfuse.experiments.association import main_streams
+    from trackfuse.association.streams import main_streams
 
     if n <= 0:
         return []
