@@ -262,17 +262,22 @@ def ground_motion(
         raise ValueError(f"baseline_s must be positive, got {baseline_s}")
     valid = np.isfinite(pos).all(axis=-1)  # (N, T)
     # For each (n, k): index j < k of the latest valid frame with t_j <= t_k - baseline,
-    # else the earliest valid frame before k: a binary search per row (O(T log T), not the
-    # (T, T) table of every pair, so hour-long tracks fit in memory).
-    j = np.full((n, t_len), t_len, dtype=np.int64)
-    for i in range(n):
-        vi = np.flatnonzero(valid[i])
-        if len(vi) == 0:
-            continue
-        p = np.searchsorted(tt[i, vi], tt[i] - baseline_s + 1e-9, side="right") - 1
-        j_old = np.where(p >= 0, vi[np.clip(p, 0, None)], -1)
-        j_first = np.where(vi[0] < np.arange(t_len), vi[0], t_len)
-        j[i] = np.where(j_old >= 0, j_old, j_first)
+    # else the earliest valid frame before k: one binary search over every row's valid
+    # times laid end to end (rows kept apart by an offset), O(N T log T), not the (T, T)
+    # table of every pair, so hour-long tracks fit in memory.
+    gap = float(np.nanmax(tt) - np.nanmin(tt)) + baseline_s + 1.0 if tt.size else 1.0
+    off = np.arange(n, dtype=np.float64)[:, None] * gap
+    keys = (tt + off)[valid]  # increasing: row-major, times increasing within a row
+    cols = np.nonzero(valid)[1]
+    start = np.r_[0, np.cumsum(valid.sum(axis=1))[:-1]]  # (N,) each row's first key
+    p = np.searchsorted(keys, tt + off - baseline_s + 1e-9, side="right") - 1  # (N, T)
+    in_row = p >= start[:, None]
+    j_old = np.where(in_row, cols[np.clip(p, 0, None)] if len(cols) else 0, -1)
+    has_any = valid.any(axis=1)
+    first = np.where(has_any, cols[np.minimum(start, max(len(cols) - 1, 0))] if len(cols) else 0,
+                     t_len)  # fmt: skip
+    j_first = np.where(first[:, None] < np.arange(t_len)[None], first[:, None], t_len)
+    j = np.where(j_old >= 0, j_old, j_first)
     has = (j < t_len) & valid
     jc = np.clip(j, 0, t_len - 1)
     rows = np.arange(n)[:, None]

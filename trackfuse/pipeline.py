@@ -458,11 +458,15 @@ class Pipeline:
         )
         method = self.config.offline_method
         if offline:
-            out = self._offline_phones(out, "scores-vetoed" if method == "hybrid" else method)
+            from trackfuse.association.offline import phone_frame_tables
+
+            tables = phone_frame_tables(self._phone_frames, self._times)
+            first = "scores-vetoed" if method == "hybrid" else method
+            out = self._offline_phones(out, first, tables)
         if self.config.stitch_by_phone or self.config.stitch_by_motion:
             out = self._stitch(out)
         if offline and method == "hybrid":
-            out = self._offline_phones(out, "paths")  # the joins by scores, labels by paths
+            out = self._offline_phones(out, "paths", tables)  # joins by scores, labels by paths
         return out
 
     def _stitch(self, tracks: list[Track]) -> list[Track]:
@@ -490,12 +494,13 @@ class Pipeline:
                 tracks = [done.get(t.id, t) for t in tracks]
         return tracks
 
-    def _offline_phones(self, tracks: list[Track], method: str) -> list[Track]:
-        """Re-decide every track's phone from its whole observed life
-        (`trackfuse.association.phone_paths` for "paths", `.offline` for "scores")."""
+    def _offline_phones(self, tracks: list[Track], method: str, tables: Any) -> list[Track]:  # noqa: ANN401
+        """Re-decide every track's phone from its whole observed life:
+        `trackfuse.association.phone_paths` for "paths", `.offline` for "scores" (and for
+        "scores-vetoed", the greedy phones kept only where the paths give them at least
+        `PathConfig.join_veto`); `tables` the run's `offline.PhoneTables`."""
         from trackfuse.association import offline
 
-        tables = offline.phone_frame_tables(self._phone_frames, self._times)
         fps = self.matcher.frame_rate
         if method == "paths":
             from trackfuse.association import phone_paths as pp

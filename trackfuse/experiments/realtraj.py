@@ -358,7 +358,6 @@ def curve_one(
     stitching) at each `PathConfig.accept` in `accepts` (`Pipeline.finish` again); returns
     (the default operating point's metrics, {accept: metrics}). Outputs go to out_dir (the
     default) and out_dir/accept-A/."""
-    from trackfuse.association import phone_paths as PP
     from trackfuse.io.datasets import Sequence as Seq
     from trackfuse.io.datasets import write_tracks
     from trackfuse.run import build_pipeline, run_sequence
@@ -372,13 +371,9 @@ def curve_one(
         res = score_one(seq_dir, out_dir)
         res["seconds"] = time.perf_counter() - t0
         curve: dict[float, dict[str, float]] = {}
-        base = PP.PathConfig
         for a in accepts:
-            PP.PathConfig = lambda _a=a, **kw: base(**{**kw, "accept": _a})  # type: ignore[assignment,misc]
-            try:
+            with matcher_overrides({"paths.accept": float(a)}):
                 tr = pipe.finish()
-            finally:
-                PP.PathConfig = base  # type: ignore[misc]
             d = out_dir / f"accept-{a:g}"
             write_tracks(d, tr, seq.info.image_size)
             curve[float(a)] = score_one(seq_dir, d)
