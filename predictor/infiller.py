@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from trackfuse.channels import PHONE_CHANNELS
+from trackfuse.channels import BEARING_CHANNELS, BEARING_PHONE_CHANNELS, PHONE_CHANNELS
 from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
 from trackfuse.predictor.checkpoint import Checkpoint, load_checkpoint
 from trackfuse.predictor.pdr_base import PDR_COMPONENTS, full_phone, pdr_base_raw, to_model_space
@@ -248,19 +248,29 @@ class PredictorInfiller(Infiller):
 
     # ------------------------------------------------------------------------- checks
     def _phone(self, batch: InfillBatch, t_model: int) -> np.ndarray:
+        """The checkpoint's phone channels of `batch`, padded to t_model frames: a batch with
+        exactly the checkpoint's C channels is taken as it is; one with the 22 PHONE_CHANNELS
+        or the 24 BEARING_PHONE_CHANNELS is selected by name (a bearing channel the batch does
+        not have is NaN: no calibration)."""
         b, t = batch.shape
         c = len(self.norm.channels)
         if batch.phone is None:
             phone = np.full((b, t, c), np.nan)
         elif batch.phone.shape[2] == c:
             phone = batch.phone
-        elif batch.phone.shape[2] == len(PHONE_CHANNELS):
-            phone = batch.phone[:, :, [PHONE_CHANNELS.index(ch) for ch in self.norm.channels]]
+        elif batch.phone.shape[2] in (len(PHONE_CHANNELS), len(BEARING_PHONE_CHANNELS)):
+            names = BEARING_PHONE_CHANNELS[: batch.phone.shape[2]]
+            missing = [ch for ch in self.norm.channels if ch not in names]
+            if any(ch not in BEARING_CHANNELS for ch in missing):
+                raise ValueError(f"phone lacks channels {missing} of this checkpoint ({self.name})")
+            cols = [names.index(ch) if ch in names else -1 for ch in self.norm.channels]
+            phone = batch.phone[:, :, [max(j, 0) for j in cols]].copy()
+            phone[:, :, [i for i, j in enumerate(cols) if j < 0]] = np.nan
         else:
             raise ValueError(
                 f"phone has {batch.phone.shape[2]} channels; this checkpoint ({self.name}) was "
                 f"trained on {c}: {self.norm.channels} (or give all {len(PHONE_CHANNELS)} "
-                "PHONE_CHANNELS)"
+                f"PHONE_CHANNELS, or the {len(BEARING_PHONE_CHANNELS)} BEARING_PHONE_CHANNELS)"
             )
         return np.pad(phone, ((0, 0), (0, t_model - t), (0, 0)), constant_values=np.nan)
 
@@ -350,12 +360,10 @@ class PredictorInfiller(Infiller):
             return None
         if batch.phone is None:
             return None
-        if batch.phone.shape[2] == len(PHONE_CHANNELS):
-            phone = batch.phone
-        else:
-            phone = full_phone(self._phone(batch, batch.shape[1]), self.norm.channels)
-            if phone is None:
-                return None
+        # the base reads the bearing only where the checkpoint learned with it (its channels)
+        phone = full_phone(self._phone(batch, batch.shape[1]), self.norm.channels)
+        if phone is None:
+            return None
         raw = pdr_base_raw(batch.layouts, seen, batch.times, phone, cams, valid=batch.valid,
                            image_size=batch.image_size)  # fmt: skip
         if self._given_base is not None:

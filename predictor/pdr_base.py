@@ -31,10 +31,15 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from trackfuse.channels import IMU_CHANNELS, PHONE_CHANNELS
+from trackfuse.channels import (
+    BEARING_CHANNELS,
+    BEARING_PHONE_CHANNELS,
+    IMU_CHANNELS,
+    PHONE_CHANNELS,
+)
 
 #: PhoneBridgeInfiller settings of the base (see the module docs)
-BASE_FILLER: dict = {"max_gap_s": 1e6, "max_extrapolate_s": 1e6}
+BASE_FILLER: dict = {"max_gap_s": 1e6, "max_extrapolate_s": 1e6, "heading_max_s": 1e6}
 #: the layout components (cx, cy, w, h, depth) the base takes from the PDR fill; the others
 #: (w, depth) stay the internal base. Measured on the simulated val windows (RMS masks): the
 #: PDR width (metric width x fx / depth) and depth (geometric, scaled) are worse than linear
@@ -47,18 +52,25 @@ PDR_COMPONENTS = (0, 1, 3)
 
 def full_phone(phone: NDArray | None, channels: Sequence[str]) -> NDArray | None:
     """(N, T, C) in `channels` order -> (N, T, 22) in PHONE_CHANNELS order (NaN for the
-    channels not given); None when `phone` is None or no IMU channel is among `channels`."""
+    channels not given), or (N, T, 24) BEARING_PHONE_CHANNELS when `channels` has the bearing
+    channels (the PDR fill then walks along the bearing where its own fit cannot,
+    `PhoneBridgeInfiller.fill`); None when `phone` is None or no IMU channel is among
+    `channels`."""
     if phone is None:
         return None
     channels = tuple(channels)
     if not any(c in channels for c in IMU_CHANNELS):
         return None
     phone = np.asarray(phone, np.float64)
-    if channels == tuple(PHONE_CHANNELS):
+    names = (
+        BEARING_PHONE_CHANNELS if all(c in channels for c in BEARING_CHANNELS) else PHONE_CHANNELS
+    )
+    if channels == tuple(names):
         return phone
-    out = np.full((*phone.shape[:2], len(PHONE_CHANNELS)), np.nan)
+    out = np.full((*phone.shape[:2], len(names)), np.nan)
     for j, c in enumerate(channels):
-        out[..., PHONE_CHANNELS.index(c)] = phone[..., j]
+        if c in names:
+            out[..., names.index(c)] = phone[..., j]
     return out
 
 
@@ -80,7 +92,8 @@ def pdr_base_raw(
     Args:
         layouts: (N, T, 5) pixels / metres (hidden frames are not read: blanked here).
         mask: (N, T) bool seen; times: (N, T) seconds; valid: (N, T) (default all True).
-        phone: (N, T, 22) PHONE_CHANNELS order (see `full_phone`), or None.
+        phone: (N, T, 22) PHONE_CHANNELS order or (N, T, 24) BEARING_PHONE_CHANNELS (see
+            `full_phone`), or None.
         cameras: (N,) the camera of each window (None: no base for that window).
         filler_kwargs: PhoneBridgeInfiller settings (default `BASE_FILLER`).
     Returns:

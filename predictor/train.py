@@ -511,7 +511,10 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stride", type=int, default=10, help="frames between window starts")
     p.add_argument("--frame-rate", type=float, default=10.0, help="model frame rate (Hz)")
     p.add_argument(
-        "--channels", default="all", help="phone channels: all, imu, wifi, or a comma list"
+        "--channels",
+        default="all",
+        help="phone channels: all, imu, wifi, bearing (all + the calibrated bearing relative "
+        "to the camera, trackfuse.channels.BEARING_CHANNELS), or a comma list",
     )
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                    help="model config fields, e.g. d_model=32 use_lem=false")  # fmt: skip
@@ -520,9 +523,15 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def parse_channels(text: str) -> tuple[str, ...]:
-    from trackfuse.channels import IMU_CHANNELS, PHONE_CHANNELS, WIFI_CHANNELS
+    from trackfuse.channels import (
+        BEARING_PHONE_CHANNELS,
+        IMU_CHANNELS,
+        PHONE_CHANNELS,
+        WIFI_CHANNELS,
+    )
 
-    presets = {"all": PHONE_CHANNELS, "imu": IMU_CHANNELS, "wifi": WIFI_CHANNELS}
+    presets = {"all": PHONE_CHANNELS, "imu": IMU_CHANNELS, "wifi": WIFI_CHANNELS,
+               "bearing": BEARING_PHONE_CHANNELS}  # fmt: skip
     if text in presets:
         return tuple(presets[text])
     return tuple(c.strip() for c in text.split(",") if c.strip())

@@ -5,7 +5,8 @@ A window is T consecutive frames (default 50 = 5 s at 10 Hz) of one person:
 - layouts (T, 5) [cx, cy, w, h, depth] (pixels x4, metres), the ground truth;
 - camera (T,) bool, True where the camera saw the person (gt visibility >= a threshold);
 - phone (T, C) the phone signal of the person's own phone on the frame times (the channel set
-  is `WindowConfig.channels`, a subset of trackfuse.channels.PHONE_CHANNELS), NaN where missing;
+  is `WindowConfig.channels`, a subset of trackfuse.channels.BEARING_PHONE_CHANNELS), NaN where
+  missing;
 - times (T,) seconds.
 
 Decisions (see the report / README):
@@ -21,6 +22,14 @@ Decisions (see the report / README):
   folder, so the model's time step never changes silently.
 - A sequence shorter than T yields no window (not an error): `windows_from_sequence` returns an
   empty `Windows`; `load_windows` raises when a whole data set yields none.
+- The bearing channels (trackfuse.channels.BEARING_CHANNELS: the phone's calibrated direction
+  of walking relative to the camera) are computed per sequence when `channels` names them: the
+  heading calibration (`trackfuse.heading.calibrate_tracks`, camera.json's north_deg when
+  given) of every owner's phone, from the owner's ground-truth boxes on the frames the camera
+  saw them (visibility >= `min_visibility`; the hidden frames are never read, as the tracker
+  never sees them) over the whole sequence, as `trackfuse track` writes heading.json after a
+  run; the bearing of each frame is the phone's heading minus that offset. NaN where the phone
+  was never calibrated (no walking seen) or the scene has no camera model.
 """
 
 from __future__ import annotations
@@ -34,7 +43,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from trackfuse.channels import PHONE_CHANNELS
+from trackfuse.channels import BEARING_CHANNELS, BEARING_PHONE_CHANNELS, PHONE_CHANNELS
 from trackfuse.config import Config, bounded
 
 F64 = NDArray[np.float64]
@@ -50,7 +59,8 @@ class WindowConfig(Config):
             windows.
         frame_rate_hz: the model's frame rate; sequences at an integer multiple are subsampled,
             others resampled onto its grid (`resample_track`).
-        channels: phone channels kept, in this order (subset of PHONE_CHANNELS).
+        channels: phone channels kept, in this order (subset of BEARING_PHONE_CHANNELS: the
+            22 PHONE_CHANNELS and the two bearing channels, module docs).
         min_visibility: gt visibility at or above which a frame counts as seen by the camera.
     """
 
@@ -66,10 +76,10 @@ class WindowConfig(Config):
             raise ValueError(
                 f"WindowConfig.stride ({self.stride}) must be <= length ({self.length})"
             )
-        unknown = [c for c in self.channels if c not in PHONE_CHANNELS]
+        unknown = [c for c in self.channels if c not in BEARING_PHONE_CHANNELS]
         if unknown:
             raise ValueError(
-                f"WindowConfig.channels: unknown channels {unknown}; known: {PHONE_CHANNELS}"
+                f"WindowConfig.channels: unknown channels {unknown}; known: {BEARING_PHONE_CHANNELS}"
             )
         if len(set(self.channels)) != len(self.channels):
             raise ValueError(f"WindowConfig.channels has duplicates: {self.channels}")
@@ -391,11 +401,67 @@ def windows_from_tracks(
     )  # fmt: skip
 
 
-def phone_features(imu: F64, ftm: F64, rssi: F64, channels: Sequence[str]) -> F64:
-    """Stack IMU19 (..., 19), FTM2 (..., 2) and RSSI (...) into (..., C) in `channels` order."""
-    full = np.concatenate([imu, ftm, np.asarray(rssi)[..., None]], axis=-1)
-    cols = [PHONE_CHANNELS.index(c) for c in channels]
+def phone_features(
+    imu: F64, ftm: F64, rssi: F64, channels: Sequence[str], bearing_deg: F64 | None = None
+) -> F64:
+    """Stack IMU19 (..., 19), FTM2 (..., 2), RSSI (...) and the bearing (..., degrees, NaN
+    where unknown; None: unknown everywhere) into (..., C) in `channels` order."""
+    from trackfuse.heading import bearing_features
+
+    rssi = np.asarray(rssi)
+    bear = np.full(rssi.shape, np.nan) if bearing_deg is None else np.asarray(bearing_deg, float)
+    full = np.concatenate([imu, ftm, rssi[..., None], bearing_features(bear)], axis=-1)
+    cols = [BEARING_PHONE_CHANNELS.index(c) for c in channels]
     return full[..., cols]
+
+
+def sequence_bearings(seq: object, min_visibility: float) -> dict[str, F64]:
+    """Per owner phone, (K,) the calibrated bearing (degrees clockwise from the optical axis)
+    on every frame of the sequence (module docs), from the owners' seen gt boxes; {} when the
+    sequence has no camera model, no IMU or no owner seen walking."""
+    from types import SimpleNamespace
+
+    from trackfuse.boxes import tlwh_to_cxcywh
+    from trackfuse.channels import QUAT
+    from trackfuse.heading import calibrate_tracks
+
+    cam = getattr(seq, "camera", None)
+    series = seq.phone_series()  # type: ignore[attr-defined]
+    gt = seq.gt  # type: ignore[attr-defined]
+    if cam is None or series is None or gt is None or not seq.owners:  # type: ignore[attr-defined]
+        return {}
+    frames_all = np.asarray(gt.frames, np.int64)
+    ids_all = np.asarray(gt.ids, np.int64)
+    vis_all = np.asarray(gt.visibility, float)
+    n = len(series.times)
+    ids = [str(p) for p in series.phone_ids]
+    tracks = []
+    for phone_id, person in seq.owners.items():  # type: ignore[attr-defined]
+        if str(phone_id) not in ids:
+            continue
+        rows = np.flatnonzero((ids_all == int(person)) & (frames_all >= 1) & (frames_all <= n))
+        if len(rows) < 2:
+            continue
+        rows = rows[np.argsort(frames_all[rows])]
+        fr = frames_all[rows]
+        lay = tlwh_to_cxcywh(np.asarray(gt.tlwh, float)[rows])
+        if seq.gt_depth is not None:  # type: ignore[attr-defined]
+            depth = seq.gt_depth.lookup(fr, np.full(len(fr), int(person)))  # type: ignore[attr-defined]
+        else:
+            depth = np.full(len(fr), np.nan)
+        states = np.where(vis_all[rows] >= min_visibility, 0, 1)
+        tracks.append(SimpleNamespace(phone_id=str(phone_id), frames=fr, states=states,
+                                      layouts=np.c_[lay, depth]))  # fmt: skip
+    if not tracks:
+        return {}
+    cal = calibrate_tracks(tracks, series.times, ids, series.imu, cam,
+                           known_north_deg=getattr(cam, "north_deg", None))  # fmt: skip
+    out = {}
+    for tr in tracks:
+        bear, _ = cal.direction(tr.phone_id, series.imu[:, ids.index(tr.phone_id), QUAT])
+        if np.isfinite(bear).any():
+            out[tr.phone_id] = bear
+    return out
 
 
 def windows_from_sequence(path: str | Path, cfg: WindowConfig) -> Windows:
@@ -437,6 +503,11 @@ def windows_from_sequence(path: str | Path, cfg: WindowConfig) -> Windows:
     ids_all = np.asarray(gt.ids, dtype=np.int64)
     phone_ids = [str(p) for p in series.phone_ids]
     n_frames = len(series.times)
+    bearings = (
+        sequence_bearings(seq, cfg.min_visibility)
+        if any(c in cfg.channels for c in BEARING_CHANNELS)
+        else {}
+    )
     tracks = []
     for phone_id, person in sorted(seq.owners.items(), key=lambda kv: kv[1]):
         if str(phone_id) not in phone_ids:
@@ -465,7 +536,9 @@ def windows_from_sequence(path: str | Path, cfg: WindowConfig) -> Windows:
             )
             frames, k = frames[near], k[near]
         p = phone_ids.index(str(phone_id))
-        phone = phone_features(series.imu[k, p], series.ftm[k, p], series.rssi[k, p], cfg.channels)
+        bear = bearings.get(str(phone_id))
+        phone = phone_features(series.imu[k, p], series.ftm[k, p], series.rssi[k, p], cfg.channels,
+                               None if bear is None else bear[k])  # fmt: skip
         tracks.append(
             {
                 "person": int(person),

@@ -38,6 +38,10 @@ def test_quick_protocol_writes_every_table_and_caches(tmp_path, capsys) -> None:
                                 "w/o PDR base", "w/o size scale", "w/o gap scale", "full"}  # fmt: skip
     assert set(s["table4"]) == {"w/o mobile", "w/o visual", "full"}
     assert set(s["sampler"]) == {"DDPM 100", "DDIM 5", "DDIM 10", "DDIM 20", "DDIM 50"}
+    # the hardest masks (no cameras in the toy corpus: no PDR rows)
+    assert set(s["hard"]["rows"]) == {"linear", "kalman", "mid", "ltrajdiff"}
+    assert {"gap", "tail", "1_of_50"} <= set(s["hard"]["rows"]["ltrajdiff"])
+    assert "Table 6" in (out / "predictor.md").read_text()
     for row in s["table1"].values():
         assert np.isfinite(row["mse_t"][0]) and 0 <= row["iou_d"][0] <= row["iou_d_clamped"][0] <= 1
     md = (out / "predictor.md").read_text()
@@ -73,9 +77,37 @@ def test_random_north_corpus_goes_to_its_own_folder(tmp_path) -> None:
 
     from trackfuse.experiments.predictor import corpus_windows
 
-    ns = argparse.Namespace(synthetic=False, train=None, val=None, test=None, random_north=True)
+    from trackfuse.channels import BEARING_PHONE_CHANNELS
+
+    ns = argparse.Namespace(synthetic=False, train=None, val=None, test=None, random_north=True,
+                            heading=True)  # fmt: skip
     train_w, val_w, test_w = corpus_windows(ns, tmp_path, True)
     assert len(train_w) and len(val_w) and len(test_w)
+    # --heading: the calibrated bearing as two more phone channels
+    assert train_w.channels == BEARING_PHONE_CHANNELS
+    assert np.isfinite(train_w.phone[..., -1]).mean() > 0.5
     index = json.loads((tmp_path / "corpus-random-north" / "train" / "corpus.json").read_text())
     assert index["random_north"] and all(e["north_offset_deg"] != 0 for e in index["scenes"])
     assert not (tmp_path / "corpus").exists()
+
+
+def test_hard_masks_and_turning_rows() -> None:
+    """The hardest-masks table's masks, and the windows whose person turns behind the gap."""
+    from trackfuse.experiments.predictor import hard_masks, turning_rows
+    from trackfuse.predictor.windows import Windows
+
+    m = hard_masks(3, 50)
+    assert (m["gap"].sum(1) == 20).all() and not m["gap"][:, 10:40].any()
+    assert m["tail"][:, :20].all() and not m["tail"][:, 20:].any()
+    t = np.arange(50) * 0.1
+    straight = np.stack([100 + 20 * t, np.full(50, 300.0)], -1)  # 20 px/s to the right
+    turn = np.where(t[:, None] < 2.5, straight, [150.0, 300.0] + np.c_[0 * t, 20 * (t - 2.5)])
+    lay = np.zeros((2, 50, 5))
+    lay[:, :, 3] = 100.0
+    lay[:, :, 2] = 40.0
+    lay[:, :, 4] = 10.0
+    lay[0, :, :2], lay[1, :, :2] = straight, turn
+    lay[:, :, 1] -= 50.0  # cy = foot - h / 2
+    w = Windows(lay, np.ones((2, 50), bool), np.zeros((2, 50, 22)), np.tile(t, (2, 1)),
+                np.zeros(2, int), np.arange(2), np.zeros(2, int), ("toy",))  # fmt: skip
+    np.testing.assert_array_equal(turning_rows(w, 10, 40), [1])

@@ -24,6 +24,15 @@ WIFI_CHANNELS: tuple[str, ...] = (*FTM_CHANNELS, RSSI_CHANNEL)
 #: Every per-frame phone feature, in the order used by `PhoneFrame.features()` and the predictor.
 PHONE_CHANNELS: tuple[str, ...] = (*IMU_CHANNELS, *FTM_CHANNELS, RSSI_CHANNEL)
 
+#: The phone's calibrated direction of walking on the camera's ground plane (trackfuse.heading:
+#: the compass heading minus the phone's estimated offset, degrees clockwise from the optical
+#: axis), as sin / cos (x right, z forward); NaN where the phone is not calibrated. Appended
+#: after PHONE_CHANNELS (`BEARING_PHONE_CHANNELS`) where a run or a corpus has a heading
+#: calibration: what a model learns from it transfers between cameras, unlike the compass.
+BEARING_CHANNELS: tuple[str, ...] = ("bearing_sin", "bearing_cos")
+#: PHONE_CHANNELS then BEARING_CHANNELS: the 24 columns of a phone array with the bearing.
+BEARING_PHONE_CHANNELS: tuple[str, ...] = (*PHONE_CHANNELS, *BEARING_CHANNELS)
+
 N_IMU = len(IMU_CHANNELS)  # 19
 N_FTM = len(FTM_CHANNELS)  # 2
 N_PHONE = len(PHONE_CHANNELS)  # 22

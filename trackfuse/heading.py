@@ -720,6 +720,42 @@ def hand_like(up: ArrayLike, config: HeadingConfig | None = None) -> NDArray[np.
         )
 
 
+# -- the bearing as phone channels (trackfuse.channels.BEARING_CHANNELS) ----------------------
+def bearing_features(bearing_deg: ArrayLike) -> F64:
+    """(...,) track bearings, degrees clockwise from the optical axis -> (..., 2) the
+    BEARING_CHANNELS (sin, cos: the x-right and z-forward components of the unit direction);
+    NaN stays NaN."""
+    b = np.radians(np.asarray(bearing_deg, np.float64))
+    return np.stack([np.sin(b), np.cos(b)], axis=-1)
+
+
+def bearing_from_features(
+    phone: ArrayLike | None, channels: Sequence[str] | None = None
+) -> F64 | None:
+    """The track bearing (degrees, (B, T)) carried by a phone array (B, T, C): its
+    BEARING_CHANNELS columns, by name in `channels` or, without names, the two columns after
+    PHONE_CHANNELS (C >= 24, trackfuse.channels.BEARING_PHONE_CHANNELS). None when the array
+    has no bearing columns; NaN where a frame's bearing is unknown."""
+    from trackfuse.channels import BEARING_CHANNELS, N_PHONE
+
+    if phone is None:
+        return None
+    ph = np.asarray(phone, np.float64)
+    if channels is not None:
+        names = tuple(channels)
+        if not all(c in names for c in BEARING_CHANNELS):
+            return None
+        js, jc = (names.index(c) for c in BEARING_CHANNELS)
+    elif ph.shape[-1] >= N_PHONE + 2:
+        js, jc = N_PHONE, N_PHONE + 1
+    else:
+        return None
+    s, c = ph[..., js], ph[..., jc]
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(s) & np.isfinite(c) & (np.hypot(s, c) > 1e-6)
+    return np.where(ok, np.degrees(np.arctan2(s, c)), np.nan)
+
+
 # -- the calibration of a whole run --------------------------------------------------------------
 @dataclass
 class HeadingCalibration:
@@ -773,6 +809,13 @@ class HeadingCalibration:
             if pid is not None:
                 out[i] = self.direction(str(pid), ph[i, :, QUAT])[0]
         return out
+
+    def with_bearing(self, phone_ids: Sequence[str | None], phone: ArrayLike) -> F64:
+        """(B, T, 22) phone features in PHONE_CHANNELS order (IMU19 first) -> (B, T, 24)
+        BEARING_PHONE_CHANNELS: the same with each window's calibrated bearing (`bearings`)
+        appended as BEARING_CHANNELS (NaN for a window without a phone or an uncalibrated one)."""
+        ph = np.asarray(phone, np.float64)
+        return np.concatenate([ph, bearing_features(self.bearings(phone_ids, ph))], axis=-1)
 
     def to_dict(self) -> dict[str, Any]:
         """The heading.json document."""

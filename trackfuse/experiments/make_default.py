@@ -22,6 +22,7 @@ from pathlib import Path
 
 import torch
 
+from trackfuse.channels import BEARING_PHONE_CHANNELS
 from trackfuse.io.atomic import atomic_write_text
 from trackfuse.predictor.checkpoint import DEFAULT_WEIGHTS
 from trackfuse.predictor.train import TrainConfig, train
@@ -58,6 +59,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--batch-size", type=int, default=64, help="small batches: more steps per CPU minute"
     )
+    p.add_argument(
+        "--random-north",
+        action="store_true",
+        help="simulate the corpus with a compass north per scene (simulate-corpus "
+        "--random-north), so no model can learn a fixed camera's north from the compass",
+    )
+    p.add_argument(
+        "--heading",
+        action="store_true",
+        help="train on the phone's calibrated bearing relative to the camera too (the "
+        "bearing channels, trackfuse.channels.BEARING_CHANNELS): the PDR base then walks "
+        "along it from a single seen box",
+    )
     p.add_argument("--out", default=str(DEFAULT_WEIGHTS))
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
@@ -66,9 +80,9 @@ def main(argv: list[str] | None = None) -> int:
     from trackfuse.sim import simulate_corpus
 
     corpus = Path(args.corpus)
-    simulate_corpus(corpus, "train", args.train_scenes, video=False)
-    simulate_corpus(corpus, "val", args.val_scenes, video=False)
-    window = WindowConfig()
+    simulate_corpus(corpus, "train", args.train_scenes, video=False, random_north=args.random_north)
+    simulate_corpus(corpus, "val", args.val_scenes, video=False, random_north=args.random_north)
+    window = WindowConfig(channels=BEARING_PHONE_CHANNELS) if args.heading else WindowConfig()
     train_w = load_windows(corpus / "train", window)
     val_w = load_windows(corpus / "val", window)
     t_data = time.monotonic() - t0
@@ -82,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     res = train("ltrajdiff", train_w, val_w, model_overrides=DEFAULT_OVERRIDES, cfg=cfg, window=window,
                 out=args.out, data_description={"corpus": str(corpus), "train_scenes": args.train_scenes,
-                                                "val_scenes": args.val_scenes, "simulator": "trackfuse.sim"})  # fmt: skip
+                                                "val_scenes": args.val_scenes, "simulator": "trackfuse.sim",
+                                                "random_north": args.random_north, "heading": args.heading})  # fmt: skip
     from trackfuse.experiments.predictor import REFERENCE, evaluate, fixed_masks
     from trackfuse.predictor.infiller import PredictorInfiller
 
@@ -101,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         "license": "Apache-2.0",
         "license_note": "made by the trackfuse project with its own code (trackfuse.experiments.make_default) on its own simulator's corpus (trackfuse.sim); no third-party data or weights; see LICENSE beside this file",
         "overrides": DEFAULT_OVERRIDES,
+        "channels": list(window.channels),
+        "random_north": args.random_north,
         "train_windows": len(train_w),
         "val_windows": len(val_w),
         "epochs": len(res.history),

@@ -1,6 +1,7 @@
 """`trackfuse experiments predictor`: the paper's protocol on the simulated corpus.
 
     trackfuse experiments predictor --out DIR [--quick] [--train D --val D --test D] [--vifi D]
+                                    [--random-north] [--heading]
                                     [--ray [ADDRESS] [--ray-cpus-per-job N]]
 
 Writes DIR/predictor.md (tables), DIR/predictor.json (every number), DIR/examples.png (example
@@ -41,6 +42,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from trackfuse.channels import BEARING_PHONE_CHANNELS
 from trackfuse.experiments.cluster import (
     RaySettings,
     TrainingJob,
@@ -55,6 +57,7 @@ from trackfuse.metrics.trajectory import iou_d, mse_t
 from trackfuse.predictor.checkpoint import DIFFUSION_MODELS, load_checkpoint, read_payload
 from trackfuse.predictor.infiller import PredictorInfiller
 from trackfuse.predictor.model import random_mask
+from trackfuse.predictor.pdr_base import BASE_FILLER, PDR_COMPONENTS
 from trackfuse.predictor.train import TrainConfig
 from trackfuse.predictor.windows import WindowConfig, Windows, load_windows, synthetic_windows
 
@@ -126,10 +129,17 @@ class WithCameras(Infiller):
 
 class PdrReference(Infiller):
     """The phone-dead-reckoning filler alone (trackfuse.fill.pdr.PhoneBridgeInfiller, default
-    settings), one per scene camera (`fill_with_cameras`; plain `fill` has no camera and so
-    fills linearly); the frames it leaves NaN (past its 3 s extrapolation) come from `_linear`."""
+    settings, or `filler_kwargs`), one per scene camera (`fill_with_cameras`; plain `fill` has
+    no camera and so fills linearly); the frames it leaves NaN (past its 3 s extrapolation)
+    come from `_linear`, and so do the layout components not in `components` (None: all)."""
 
     name = "pdr"
+
+    def __init__(
+        self, filler_kwargs: dict | None = None, components: tuple[int, ...] | None = None
+    ) -> None:
+        self.filler_kwargs = dict(filler_kwargs or {})
+        self.components = components
 
     def fill(self, batch: InfillBatch) -> InfillResult:
         return self.fill_with_cameras(batch, [None] * batch.shape[0])
@@ -146,7 +156,12 @@ class PdrReference(Infiller):
             sub = InfillBatch(batch.layouts[idx], batch.mask[idx], batch.times[idx],
                               batch.valid[idx], None if batch.phone is None else batch.phone[idx],
                               batch.image_size)  # fmt: skip
-            out[idx] = WithFallback(PhoneBridgeInfiller(camera=cam), _linear()).fill(sub).layouts
+            pdr = PhoneBridgeInfiller(camera=cam, **self.filler_kwargs)
+            out[idx] = WithFallback(pdr, _linear()).fill(sub).layouts
+        if self.components is not None:
+            lin = _linear().fill(batch).layouts
+            drop = [j for j in range(5) if j not in self.components]
+            out[..., drop] = lin[..., drop]
         return InfillResult(out)
 
 
@@ -157,6 +172,10 @@ REFERENCE = {
     "linear": lambda: WithFallback(_linear(), _linear()),
     "kalman": lambda: WithFallback(KalmanInfiller(max_gap_s=1e6), _linear()),
     "pdr": lambda: PdrReference(),
+    # LTrajDiff's residual base (trackfuse.predictor.pdr_base): the PDR fill without its
+    # extrapolation limit for cx, cy and h, linear for w and depth (the internal base's
+    # interpolation; its velocity extrapolation is not reproduced here)
+    "pdr-base": lambda: PdrReference(BASE_FILLER, PDR_COMPONENTS),
 }
 #: the value of a bare `--ray`: start a local Ray
 LOCAL_RAY = "local"
@@ -406,6 +425,7 @@ def run_protocol(out: Path, protocol: Protocol, train_w: Windows, val_w: Windows
         rows["full"] = {"random": full["random"], "1_of_50": full["1_of_50"]}
         summary[table] = {lab: {mk: {k: v[mk][k] for k in ("mse_t", "iou_d", "iou_d_clamped")} for mk in v}
                           for lab, v in rows.items()}  # fmt: skip
+    summary["hard"] = hard_table(r)
     summary["sampler"] = sampler_table(r, masks["random"])
     summary["fill32"] = fill_speed(r)
     summary["targets"] = targets(summary)
@@ -413,6 +433,86 @@ def run_protocol(out: Path, protocol: Protocol, train_w: Windows, val_w: Windows
     atomic_write_text(out / "predictor.json", json.dumps(summary, indent=1))
     atomic_write_text(out / "predictor.md", markdown(summary))
     return summary
+
+
+#: the fillers of the hardest-masks table: the references, LTrajDiff's own base, MID and LTrajDiff
+HARD_MODELS = ("linear", "kalman", "pdr", "pdr-base", "mid", "ltrajdiff")
+
+
+def hard_masks(n: int, length: int) -> dict[str, np.ndarray]:
+    """(n, T) masks of the hardest cases, the same for every window: "gap": the middle 60 %
+    hidden (frames 10-39 of 50, a 3 s occlusion with 1 s seen on each side); "tail": the last
+    60 % hidden (the person walked behind a wall and is not seen again in the window: 3 s of
+    extrapolation from 2 s seen)."""
+    k = max(1, round(0.2 * length))
+    gap = np.ones((n, length), bool)
+    gap[:, k : length - k] = False
+    tail = np.ones((n, length), bool)
+    tail[:, 2 * k :] = False
+    return {"gap": gap, "tail": tail}
+
+
+def turning_rows(
+    windows: Windows, lo: int, hi: int, *, min_turn_deg: float = 45.0, min_walk_m: float = 0.5
+) -> np.ndarray:
+    """Indices of the windows whose person turns behind the hidden span [lo, hi): the
+    direction of walking over its first and its last third differ by more than `min_turn_deg`,
+    with at least `min_walk_m` walked in each (on the ground plane through the scene's camera
+    where it has a height, else in the image: foot points in pixels, `min_walk_m` * 20 px)."""
+    from trackfuse.heading import track_ground, wrap_deg
+
+    third = max(1, (hi - lo) // 3)
+    out = []
+    for i, cam in enumerate(windows.row_cameras()):
+        lay = windows.layouts[i]
+        if cam is not None and getattr(cam, "height_m", None) is not None:
+            g, walk = track_ground(lay, cam), min_walk_m
+        else:
+            g, walk = np.c_[lay[:, 0], lay[:, 1] + lay[:, 3] / 2], 20.0 * min_walk_m
+        a, b = g[lo + third] - g[lo], g[hi - 1] - g[hi - 1 - third]
+        if not (np.isfinite(a).all() and np.isfinite(b).all()):
+            continue
+        if min(np.hypot(*a), np.hypot(*b)) < walk:
+            continue
+        turn = wrap_deg(np.degrees(np.arctan2(b[0], b[1]) - np.arctan2(a[0], a[1])))
+        if abs(float(turn)) > min_turn_deg:
+            out.append(i)
+    return np.asarray(out, np.int64)
+
+
+def hard_table(r: Runner) -> dict:
+    """The hardest masks (`hard_masks`, and the gap mask on the windows where the person turns
+    behind it, `turning_rows`), seed 0 of each model in HARD_MODELS: what LTrajDiff's residual
+    adds over its base ("pdr-base") where the base is weakest."""
+    w = r.test_w
+    n, t = len(w), w.length
+    masks = {**hard_masks(n, t), "1_of_50": fixed_masks(n, t, f"1_of_{t}")}
+    k = max(1, round(0.2 * t))
+    turns = turning_rows(w, k, t - k)
+    cases = {mk: (w, m) for mk, m in masks.items()}
+    if len(turns):
+        cases["gap_turns"] = (w[turns], masks["gap"][turns])
+    skip = set() if has_cameras(w) else {"pdr", "pdr-base"}
+    out: dict = {"windows": {mk: len(ww) for mk, (ww, _) in cases.items()}, "rows": {}}
+    for name in (m for m in HARD_MODELS if m not in skip):
+        out["rows"][name] = _hard_row(r, name, cases)
+    return out
+
+
+def _hard_row(r: Runner, name: str, cases: dict) -> dict:
+    path = None if name in REFERENCE else r.trained(name, "full", {}, 0)
+    filler: list[Infiller] = []  # built on the first evaluation not in the cache
+    row = {}
+    for mk, (ww, m) in cases.items():
+
+        def run(ww=ww, m=m):  # noqa: ANN001, ANN202
+            if not filler:
+                filler.append(r.infiller(name, path))
+            return evaluate(filler[0], ww, m)
+
+        res = r.result(f"hard-{name}-seed0-{mk}", run, path)
+        row[mk] = {key: res[key] for key in ("mse_t", "iou_d", "depth_rmse_m")}
+    return row
 
 
 def has_cameras(windows: Windows) -> bool:
@@ -478,7 +578,14 @@ def targets(s: dict) -> dict:
     ddpm = next(v for k, v in s["sampler"].items() if k.startswith("DDPM"))
     d10 = s["sampler"]["DDIM 10"]
     full3 = s["table3"]["full"]["random"]
+    hold = t2.get("linear", {}).get("1_of_50", {}).get("mse_t", float("nan"))
+    hard = s.get("hard", {}).get("rows", {})
+    base = hard.get("pdr-base") or hard.get("linear") or {}
+    ltd = hard.get("ltrajdiff", {})
     return {
+        "1_of_50_ltrajdiff_vs_holding": t2["ltrajdiff"]["1_of_50"]["mse_t"] / hold,
+        "hard_ltrajdiff_vs_base_mse_t": {mk: ltd[mk]["mse_t"] / v["mse_t"]
+                                         for mk, v in base.items() if mk in ltd},
         "table1_best_mse_t": best_mse, "table1_best_iou_d": best_iou, "1_of_50_best_mse_t": best_short,
         "ablations_worse_mse_t": {k: v["random"]["mse_t"] > full3["mse_t"] for k, v in s["table3"].items() if k != "full"},
         "modalities_worse_mse_t": {k: v["random"]["mse_t"] > full3["mse_t"] for k, v in s["table4"].items() if k != "full"},
@@ -517,6 +624,19 @@ def markdown(s: dict) -> str:
             a, b = v["random"], v["1_of_50"]
             lines.append(f"| {n} | {f(a['mse_t'])} | {f(a['iou_d'])} | {f(a['iou_d_clamped'])} | "
                          f"{f(b['mse_t'])} | {f(b['iou_d'])} |")  # fmt: skip
+    hard = s.get("hard")
+    if hard and hard["rows"]:
+        cases = list(hard["windows"])
+        lines += ["", "## Table 6: the hardest masks (seed 0): MSE-T / IoU-D", "",
+                  "gap: frames 10-39 of 50 hidden (3 s); tail: the last 30 hidden (3 s of "
+                  "extrapolation); 1_of_50: one frame seen; gap_turns: the gap mask on the windows "
+                  "whose person turns by more than 45 degrees behind it. pdr-base: LTrajDiff's "
+                  "residual base (PDR for cx, cy, h; linear for w, depth).", "",
+                  "| model | " + " | ".join(f"{c} ({hard['windows'][c]} windows)" for c in cases) + " |",
+                  "|---|" + "---|" * len(cases)]  # fmt: skip
+        for n, row in hard["rows"].items():
+            cells = [f"{f(row[c]['mse_t'])} / {f(row[c]['iou_d'])}" for c in cases]
+            lines.append(f"| {n} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "## Sampler (LTrajDiff seed 0, random obstruction, 1 sample)",
@@ -573,7 +693,8 @@ def plot_examples(r: Runner, mask: np.ndarray, path: Path, n: int = 4) -> None:
 def corpus_windows(
     args: argparse.Namespace, out: Path, quick: bool
 ) -> tuple[Windows, Windows, Windows]:
-    cfg = WindowConfig()
+    heading = bool(getattr(args, "heading", False))
+    cfg = WindowConfig(channels=BEARING_PHONE_CHANNELS) if heading else WindowConfig()
     if args.synthetic:
         n = 6 if quick else 60
         return (synthetic_windows(n, seed=1), synthetic_windows(max(2, n // 6), seed=2),
@@ -638,7 +759,8 @@ def run_command(args: argparse.Namespace) -> int:
     kw = {"progress": not args.quiet, "threads": args.threads, "ray": ray}
     s = run_protocol(out, protocol, train_w, val_w, test_w, **kw)
     if args.vifi:
-        vifi_w = load_windows(args.vifi, WindowConfig())
+        vifi_cfg = WindowConfig(channels=train_w.channels)
+        vifi_w = load_windows(args.vifi, vifi_cfg)
         run_protocol(out / "vifi", protocol, train_w, val_w, vifi_w, **kw)
     print(f"wrote {out / 'predictor.md'} and {out / 'predictor.json'}")
     print(json.dumps(s["targets"], indent=1))
@@ -671,6 +793,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="simulate the corpus with a compass north per scene (simulate-corpus "
         "--random-north; the corpus goes to DIR/corpus-random-north)",
+    )
+    p.add_argument(
+        "--heading",
+        action="store_true",
+        help="give every model (and the PDR base and reference) the phone's calibrated "
+        "direction of walking relative to the camera (the bearing channels, from each "
+        "sequence's heading calibration; trackfuse.predictor.windows): what is learned from it "
+        "transfers between cameras, unlike the compass",
     )
     p.add_argument("--seeds", type=int, default=0, help="training seeds for Table 1 (default 3)")
     p.add_argument("--epochs", type=int, default=0, help="maximum epochs per model")

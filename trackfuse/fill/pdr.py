@@ -82,6 +82,7 @@ from trackfuse.config import bounded, check_bounds
 from trackfuse.fill.base import InfillBatch, Infiller, InfillResult, neighbours
 from trackfuse.fill.classic import KalmanInfiller, LinearInfiller
 from trackfuse.geometry import CameraModel, foot_to_ground, ground_to_image, height_above_ground
+from trackfuse.heading import bearing_from_features
 
 __all__ = ["PhoneBridgeInfiller"]
 
@@ -279,8 +280,14 @@ class PhoneBridgeInfiller(Infiller):
 
     # ---------------------------------------------------------------------------------- API
     def fill(self, batch: InfillBatch) -> InfillResult:
-        """Fill (B, T, 5) layouts and spreads; seen frames are kept (spread 0)."""
-        out, spread, _ = self.fill_with_methods(batch)
+        """Fill (B, T, 5) layouts and spreads; seen frames are kept (spread 0). A phone array
+        with the bearing columns (trackfuse.channels.BEARING_PHONE_CHANNELS, 24 channels:
+        a heading calibration is known) goes through `fill_with_heading`."""
+        bearing = bearing_from_features(batch.phone)
+        if bearing is not None and np.isfinite(bearing).any():
+            out, spread, _ = self.fill_with_heading(batch, bearing)
+        else:
+            out, spread, _ = self.fill_with_methods(batch)
         return InfillResult(out, spread)
 
     def fill_with_methods(self, batch: InfillBatch) -> tuple[F64, F64, NDArray[np.int8]]:
@@ -359,8 +366,12 @@ class PhoneBridgeInfiller(Infiller):
             m, valid = fl(method), fl(batch.valid)
             bt, tlen = g.shape
             idx = np.arange(tlen)[None]
-            last = np.where(ok_g, idx, -1).max(axis=1)
-            rows = np.flatnonzero(last >= 0)
+            # from the last seen box, only past it (never into a gap before a seen frame), and
+            # only where that box has a ground position
+            last = np.where(fl(seen), idx, -1).max(axis=1)
+            has = last >= 0
+            has[has] = ok_g[np.flatnonzero(has), last[has]]
+            rows = np.flatnonzero(has)
             if not len(rows):
                 continue
             la = last[rows]
