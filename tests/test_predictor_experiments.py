@@ -75,9 +75,8 @@ def test_random_north_corpus_goes_to_its_own_folder(tmp_path) -> None:
     beside (not over) the plain corpus."""
     import argparse
 
-    from trackfuse.experiments.predictor import corpus_windows
-
     from trackfuse.channels import BEARING_PHONE_CHANNELS
+    from trackfuse.experiments.predictor import corpus_windows
 
     ns = argparse.Namespace(synthetic=False, train=None, val=None, test=None, random_north=True,
                             heading=True)  # fmt: skip
