@@ -53,15 +53,19 @@ COLUMNS = (
 @dataclass(frozen=True)
 class RunConfig:
     """One row: a name, whether phones are used, the infill spec (none | linear | kalman |
-    ltrajdiff | checkpoint path), the longest filled gap (None: the pipeline's default) and
+    ltrajdiff | checkpoint path), the longest filled gap (None: the pipeline's default),
     whether fragments are joined by motion (`PipelineConfig.stitch_by_motion`; the
-    camera-only baselines run without, as ByteTrack does)."""
+    camera-only baselines run without, as ByteTrack does), whether the filler gets each
+    matched phone's calibrated bearing (`PipelineConfig.heading_bearing`) and whether hidden
+    tracks with a phone are extended (`PipelineConfig.extend_hidden`)."""
 
     name: str
     phones: bool
     infill: str
     max_gap_s: float | None = None
     stitch: bool = True
+    heading_bearing: bool = True
+    extend_hidden: bool = True
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -187,7 +191,8 @@ def run_config(
     try:
         pipe = build_pipeline(
             seq, infill=cfg.infill, phones=cfg.phones, checkpoint=checkpoint,
-            max_gap_s=cfg.max_gap_s, stitch=cfg.stitch,
+            max_gap_s=cfg.max_gap_s, stitch=cfg.stitch, heading_bearing=cfg.heading_bearing,
+            extend_hidden=cfg.extend_hidden,
         )  # fmt: skip
         t0 = time.perf_counter()
         tracks = run_sequence(pipe, seq)

@@ -52,9 +52,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from trackfuse import boxes as bx
-from trackfuse.channels import PHONE_CHANNELS
+from trackfuse.channels import GRAV, LIN, MAG, PHONE_CHANNELS, QUAT
 from trackfuse.config import bounded, check_bounds
-from trackfuse.fill.base import InfillBatch, Infiller
+from trackfuse.fill.base import InfillBatch, Infiller, InfillResult
+from trackfuse.heading import (
+    CameraNorth,
+    HeadingCalibration,
+    HeadingConfig,
+    HeadingEstimator,
+    bearing_features,
+    camera_north,
+    track_bearing_deg,
+    track_ground,
+)
 from trackfuse.stitch import (
     GapFill,
     MotionStitchConfig,
@@ -137,6 +147,46 @@ class PipelineConfig:
         motion_stitch: the gates of motion stitching (`trackfuse.stitch.MotionStitchConfig`).
         detector_errors: "skip" (a detector exception on one frame gives an empty frame and a
             warning; `Pipeline.detector_failures` counts them) or "raise".
+        heading_bearing: give the infiller each matched phone's calibrated direction of
+            walking (trackfuse.heading): an online `HeadingEstimator` over the run's phones,
+            fed (every `heading_sample_s`) by the tracks labelled with a phone and detected
+            then, as `calibrate_tracks` is by finished tracks, adds the BEARING_CHANNELS to
+            the phone array of every window of a matched track (`BEARING_PHONE_CHANNELS`,
+            24 columns; NaN where the phone's estimate is not trusted yet); offline
+            (`finish`: the tracker's interior gaps, the stitched gaps) the estimate at the
+            end of the run. `PhoneBridgeInfiller` then dead-reckons along it where its
+            gyroscope fit cannot (a window with one seen box, or past the end of its
+            extrapolation), and the extension's spread gate is `heading_max_spread_frac`.
+            On by default: on ten simulated random-north scenes (campus, crowd) it extends
+            phone owners who walked out of the image for 3-5 s in 22 % of those frames
+            instead of 1 % (median ground error 0.87 m) and leaves the whole-run scores
+            within 0.002 (IDSW 448 -> 450), at about 0.3 ms per frame of estimator
+            (docs/heading.md, "Out of view"). Off: 22 phone channels and `max_spread_frac`,
+            the outputs of the pipeline without heading. A filler that refuses 24 channels
+            is given 22 (one warning).
+        heading_min_walk_s: matched walking seconds of a phone's current segment before its
+            bearing is given to the infiller. Lower gives it sooner (the first seconds' offset
+            can be tens of degrees off, docs/heading.md); higher leaves more windows without.
+        heading_max_std_deg: the bearing is given only while the phone's offset std
+            (`HeadingEstimator.std_deg`) is at most this. Higher hands the infiller a
+            direction sooner after a phone is first matched (or put away), and more often a
+            wrong one; lower waits for more matched walking, so the first seconds of each
+            phone are filled without it.
+        heading_sample_s: seconds between the heading estimator's updates (each sample
+            stands for the seconds since the previous one; frames where no matched phone
+            walks add nothing and are skipped). Shorter costs proportionally more per frame
+            (the update is most of the heading's cost); samples closer than
+            `HeadingConfig.corr_s` (2 s) are correlated anyway: on two simulated scenes 0.1,
+            0.2 and 0.5 s gave the same bearing error (median 1.4-2.3 degrees) at 1.3-2.2,
+            0.7-1.1 and 0.3-0.4 ms per frame (docs/heading.md, "Out of view").
+        heading_max_spread_frac: with `heading_bearing` on, the extension's spread gate
+            (instead of `max_spread_frac` where larger). The filler's dead reckoning along
+            the bearing grows its spread by `PhoneBridgeInfiller.heading_spread_mps` (0.3 m/s):
+            half a person's height after about 2.8 s, so the 0.5 gate would stop it before the
+            phone fit's own extrapolation (`max_extrapolate_s`, 3 s) ends, and it would never
+            reach further. Higher keeps such extensions longer (to `max_extend_s`), and lets
+            every other predicted box grow wider before its extension stops.
+        heading: the estimator's thresholds (`trackfuse.heading.HeadingConfig`).
     """
 
     lag_frames: int = bounded(10, 0, 10_000, integer=True)
@@ -153,6 +203,12 @@ class PipelineConfig:
     stitch_by_motion: bool = True
     motion_stitch: MotionStitchConfig = field(default_factory=MotionStitchConfig)
     detector_errors: str = "skip"
+    heading_bearing: bool = True
+    heading_min_walk_s: float = bounded(5.0, 0.0, 3600.0)
+    heading_max_std_deg: float = bounded(10.0, 0.0, 180.0)
+    heading_sample_s: float = bounded(0.5, 0.0, 60.0)
+    heading_max_spread_frac: float = bounded(1.0, 0.0, 100.0)
+    heading: HeadingConfig = field(default_factory=HeadingConfig)
 
     def __post_init__(self) -> None:
         check_bounds(self)
@@ -248,6 +304,216 @@ class _History:
     ahead: dict = field(default_factory=dict)  # frame -> (layout, spread) predicted ahead
 
 
+# ----------------------------------------------------------------------------- heading
+class _OnlineHeading:
+    """The pipeline's online heading calibration (`PipelineConfig.heading_bearing`).
+
+    One `trackfuse.heading.HeadingEstimator` per group of phones first seen together (phones
+    join as they appear in the PhoneFrames; an estimator's phones are fixed), fed the
+    samples `trackfuse.heading.calibrate_tracks` takes from finished tracks: a phone's sample is the track labelled with it and detected this frame, its
+    ground bearing and speed over `HeadingConfig.baseline_s` (`track_ground`,
+    `track_bearing_deg`, from the track's last `window` frames: the baseline never reaches
+    across to another track), walking where the speed exceeds `min_speed_mps` and the
+    standard deviation of the phone's |linear acceleration| over the last second (causal
+    here; centred offline) is not below `step_std_mps2`.
+
+    The estimators are updated at most every `sample_s` seconds, each sample standing for
+    the seconds since the previous chance (at most 1 s), and only when some phone walks.
+
+    Args:
+        camera: intrinsics with height_m / pitch_deg (or boxes with depth) for ground positions.
+        config: the estimator's thresholds.
+        frame_rate: frames per second (the IMU activity window is one second of frames).
+        window: frames of track history kept (the pipeline's window, at least the baseline).
+        known_north_deg: camera.json's north_deg, if any (`camera_north`).
+        sample_s: seconds between updates (`PipelineConfig.heading_sample_s`).
+    """
+
+    def __init__(
+        self,
+        camera: Any,  # noqa: ANN401
+        config: HeadingConfig,
+        frame_rate: float,
+        window: int,
+        known_north_deg: float | None = None,
+        sample_s: float = 0.0,
+    ) -> None:
+        self.camera, self.config = camera, config
+        self.known_north_deg = known_north_deg
+        self.sample_s = float(sample_s)
+        self._t_tick: float | None = None  # the last frame a sample was taken
+        self._cache: dict[tuple, HeadingCalibration] = {}  # calibrations since the last update
+        self.n_act = max(3, int(round(frame_rate)))  # calibrate_tracks' 1 s activity window
+        self.groups: list[HeadingEstimator] = []
+        self.col: dict[str, tuple[int, int]] = {}  # phone -> (group, column)
+        self._act: list[F64] = []  # per group (n_act, P) ring of |linear acceleration|, m/s^2
+        self._pushed = 0  # frames pushed into the rings
+        self._times: deque[tuple[int, float]] = deque(maxlen=max(2, int(window)))
+        self.ms: list[float] = []  # milliseconds of each frame's update
+
+    def _ensure(self, ids: list[str]) -> None:
+        new = [p for p in ids if p not in self.col]
+        if not new:
+            return
+        g = len(self.groups)
+        self._cache.clear()
+        self.col.update({p: (g, j) for j, p in enumerate(new)})
+        self.groups.append(HeadingEstimator(new, self.config))
+        self._act.append(np.full((self.n_act, len(new)), np.nan))
+
+    def update(self, k: int, t: float, pf: PhoneFrame | None, seen: list[_History]) -> None:
+        """Frame k (time t, seconds): the phones' readings `pf` and the histories of the
+        tracks detected this frame that carry a phone label (their newest frame is k)."""
+        t0 = time.perf_counter()
+        self._times.append((k, t))
+        slot = self._pushed % self.n_act
+        self._pushed += 1
+        if pf is None:
+            for ring in self._act:
+                ring[slot] = np.nan
+            self.ms.append((time.perf_counter() - t0) * 1e3)
+            return
+        ids = pf.ids.tolist()
+        self._ensure(ids)
+        row = {p: i for i, p in enumerate(ids)}
+        imu = []  # per group (P, 19), NaN for a phone absent from this frame
+        for est, ring in zip(self.groups, self._act):
+            take = np.array([row.get(p, -1) for p in est.phone_ids])
+            x = np.where((take >= 0)[:, None], pf.imu[np.maximum(take, 0)], np.nan)
+            ring[slot] = np.linalg.norm(x[:, LIN], axis=1)
+            imu.append(x)
+        pairs: dict[str, _History] = {}
+        for h in seen:  # one track per phone (the first, as calibrate_tracks)
+            if h.phone in self.col and h.phone not in pairs:
+                pairs[h.phone] = h
+        due = self._t_tick is None or t - self._t_tick >= self.sample_s - 1e-9
+        if pairs and due:
+            dt = 0.0 if self._t_tick is None else min(max(t - self._t_tick, 0.0), 1.0)
+            self._sample(t, dt, pairs, imu)
+        if due:
+            self._t_tick = t
+        self.ms.append((time.perf_counter() - t0) * 1e3)
+
+    def _sample(self, t: float, dt: float, pairs: dict[str, _History], imu: list[F64]) -> None:
+        cfg = self.config
+        f0 = self._times[0][0]
+        tt = np.array([x for _, x in self._times])
+        pos = np.full((len(pairs), len(tt), 2), np.nan)
+        for n, h in enumerate(pairs.values()):
+            fr = np.fromiter(h.frames, np.int64, len(h.frames))
+            keep = np.fromiter(h.observed, bool, len(h.observed)) & (fr >= f0)
+            lay = np.array(h.layouts)[keep]
+            pos[n, fr[keep] - f0] = track_ground(lay, self.camera)
+        bearing, speed = track_bearing_deg(pos, tt, cfg.baseline_s)
+        for g, (est, ring) in enumerate(zip(self.groups, self._act)):
+            tau = np.full(len(est.phone_ids), np.nan)
+            spd = np.full(len(est.phone_ids), np.nan)
+            for n, pid in enumerate(pairs):
+                gg, j = self.col[pid]
+                if gg == g:
+                    tau[j], spd[j] = bearing[n, -1], speed[n, -1]
+            if not np.isfinite(tau).any():
+                continue
+            ok = np.isfinite(ring)
+            cnt = ok.sum(0)
+            x = np.where(ok, ring, 0.0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                mean = x.sum(0) / cnt
+                act = np.sqrt(np.maximum((x * x).sum(0) / cnt - mean**2, 0.0))
+                act = np.where(cnt > 0.5 * self.n_act, act, np.nan)
+                walking = (spd > cfg.min_speed_mps) & ~(act < cfg.step_std_mps2)
+            if not (walking & np.isfinite(tau)).any():
+                continue  # the update would add no sample
+            x = imu[g]
+            est.update(t, tau, walking, x[:, QUAT], mag=x[:, MAG], grav=x[:, GRAV], dt=dt)
+            self._cache.clear()
+
+    def calibration(
+        self, *, min_walk_s: float = 0.0, max_std_deg: float = np.inf, full: bool = True
+    ) -> HeadingCalibration:
+        """The current estimate of every phone as a `HeadingCalibration`. Phones with fewer
+        than `min_walk_s` walking seconds or an std above `max_std_deg` get a NaN offset
+        (their bearing is NaN). `full`: with the segments and the camera's north (else
+        none: the bearings do not need them; kept until the next update)."""
+        key = (min_walk_s, max_std_deg, full)
+        if key in self._cache:
+            return self._cache[key]
+        ids: list[str] = []
+        parts: list[tuple[F64, ...]] = []
+        segs: list = []
+        for est in self.groups:
+            ids += est.phone_ids
+            # the estimator's pointing vectors (phone frame), as calibrate_tracks reads them
+            parts.append((est.offset_deg, est.std_deg, est.walking_s, est.posture_up,
+                          est._axis.copy()))  # fmt: skip
+            if full:
+                segs += est.segments()
+        if parts:
+            off, sd, ws, up, axis = (np.concatenate(a) for a in zip(*parts))
+        else:
+            off, sd, ws, up, axis = (np.zeros(0),) * 3 + (np.zeros((0, 3)),) * 2
+        with np.errstate(invalid="ignore"):
+            trusted = np.isfinite(off) & (ws >= min_walk_s) & (sd <= max_std_deg)
+        off = np.where(trusted, off, np.nan)
+        north = CameraNorth(None, None, None)
+        if full:
+            north = camera_north(ids, off, sd, ws, up, known_deg=self.known_north_deg,
+                                 config=self.config)  # fmt: skip
+        else:
+            segs = [[] for _ in ids]
+        cal = HeadingCalibration(ids, off, sd, ws, segs, up, north, self.config, axis)
+        if not full:
+            self._cache[key] = cal
+        return cal
+
+
+class _BearingFallback(Infiller):
+    """An infiller called with the bearing columns (BEARING_PHONE_CHANNELS) that falls back
+    to PHONE_CHANNELS for good, with one warning, when the filler rejects the wider phone
+    array (ValueError); the other errors come from the retry as they are."""
+
+    def __init__(self, inner: Infiller) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.rejected = False
+
+    def fill(self, batch: InfillBatch) -> InfillResult:
+        wide = batch.phone is not None and batch.phone.shape[2] > N_PHONE
+        if wide and not self.rejected:
+            try:
+                return self.inner.fill(batch)
+            except ValueError as exc:
+                self.rejected = True
+                warnings.warn(
+                    f"{self.inner.name} does not take the bearing channels ({exc}); the "
+                    "pipeline gives it PHONE_CHANNELS only",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+        if wide:
+            batch = dataclasses.replace(batch, phone=batch.phone[..., :N_PHONE])  # type: ignore[index]
+        return self.inner.fill(batch)
+
+
+def _batch_with_bearing(
+    batch: InfillBatch, calibration: HeadingCalibration, phone_ids: list[str | None]
+) -> InfillBatch:
+    """`batch` (phone array (B, T, 22), PHONE_CHANNELS) with each window's bearing appended:
+    (B, T, 24) BEARING_PHONE_CHANNELS (`HeadingCalibration.with_bearing`); `phone_ids` one
+    per window (None: no phone, NaN bearing). A frame without an orientation (an extension's
+    frames ahead of the newest reading, a dropout) holds the window's last bearing before it."""
+    if batch.phone is None:
+        return batch
+    bear = calibration.bearings(phone_ids, batch.phone)
+    b, t = bear.shape
+    idx = np.broadcast_to(np.arange(t), (b, t))
+    last = np.maximum.accumulate(np.where(np.isfinite(bear), idx, -1), axis=1)
+    hold = (last >= 0) & ~np.isfinite(batch.phone[..., QUAT]).all(-1) & batch.valid
+    bear = np.where(hold, np.take_along_axis(bear, np.maximum(last, 0), axis=1), bear)
+    phone = np.concatenate([batch.phone, bearing_features(bear)], axis=-1)
+    return dataclasses.replace(batch, phone=phone)
+
+
 # ----------------------------------------------------------------------------- pipeline
 class Pipeline:
     """Detector + tracker + phone matcher + gap filler, one frame at a time.
@@ -260,6 +526,9 @@ class Pipeline:
             `IdentityHook`), installed as the tracker's identity hook; None: no phones used.
         infiller: the gap filler (`trackfuse.fill.base.Infiller`), None: no filling/extension.
         config: `PipelineConfig`.
+        camera: the camera (`trackfuse.geometry.CameraModel`: intrinsics, height_m,
+            pitch_deg, north_deg) the heading estimator puts tracks on the ground with
+            (`PipelineConfig.heading_bearing`); None: the matcher's camera.
     """
 
     def __init__(
@@ -270,6 +539,7 @@ class Pipeline:
         infiller: Infiller | None = None,
         *,
         config: PipelineConfig | None = None,
+        camera: Any = None,  # noqa: ANN401
     ) -> None:
         from trackfuse.tracker import Tracker
 
@@ -316,6 +586,23 @@ class Pipeline:
         self._phone_frames: list[PhoneFrame | None] = []  # for stitching / offline phones
         # A streaming tracker (keep_history False) keeps no whole-run state here either.
         self._keep = bool(tracker.config.keep_history)
+        # The online heading calibration (PipelineConfig.heading_bearing): phones matched to
+        # tracks give each window's bearing; the filler is called through _BearingFallback.
+        self._heading: _OnlineHeading | None = None
+        self._filler: Infiller | None = infiller
+        cam = camera if camera is not None else getattr(matcher, "camera", None)
+        if self.config.heading_bearing and matcher is not None and cam is not None:
+            self._heading = _OnlineHeading(
+                cam, self.config.heading, tracker.frame_rate, self._window,
+                known_north_deg=getattr(cam, "north_deg", None),
+                sample_s=self.config.heading_sample_s,
+            )  # fmt: skip
+            if infiller is not None:
+                self._filler = _BearingFallback(infiller)
+        cfg = self.config
+        self._spread_frac = cfg.max_spread_frac if self._heading is None else max(
+            cfg.max_spread_frac, cfg.heading_max_spread_frac
+        )  # fmt: skip
 
     # -- the per-frame step ---------------------------------------------------------------
     def step(
@@ -364,6 +651,7 @@ class Pipeline:
         rec = _FrameRec(k, tk, {}, phone_readings)
         windows: list[tuple[str, int, Any]] = []  # (kind, track id, payload)
         seen_now: set[int] = set()
+        matched_seen: list[_History] = []  # detected this frame with a phone label
         for i in range(len(ft)):
             tid = int(ft.ids[i])
             seen_now.add(tid)
@@ -376,6 +664,8 @@ class Pipeline:
             h.phone = str(ft.phone_ids[i] or "")
             self._push(h, k, tk, lay, obs)
             if obs:
+                if h.phone and detect:
+                    matched_seen.append(h)
                 gap = k - h.last_obs_frame - 1 if h.last_obs_frame else 0
                 if gap > 0 and self.infiller is not None and self._lag > 0:
                     windows.append(("gap", tid, gap))
@@ -408,6 +698,8 @@ class Pipeline:
                         windows.append(("ext", tid, None))
                 elif k - h.last_obs_frame > self._window:
                     del self._hist[tid]
+        if self._heading is not None:
+            self._heading.update(k, tk, phone_readings, matched_seen)
         self._pending.append(rec)
         if windows:
             self._fill_windows(windows, k)
@@ -422,7 +714,11 @@ class Pipeline:
             RuntimeError: the tracker streams (`TrackerConfig.keep_history` False): there are
                 no whole tracks, only the per-frame results of `step`.
         """
-        tracks = self.tracker.finalize(self.infiller)
+        heading = self._offline_heading()
+        if heading is None:
+            tracks = self.tracker.finalize(self.infiller)
+        else:
+            tracks = self.tracker.finalize(self._filler, heading=heading)
         by_id = {t.id: t for t in tracks}
         out = []
         for tid in sorted(set(by_id) | set(self._extended)):
@@ -474,8 +770,8 @@ class Pipeline:
         gaps of the tracks it joined in one batched call."""
         times = np.asarray(self._times, np.float64)
         gaps = GapFill(
-            self.infiller, times, self._phone_frames, self.tracker.image_size,
-            self.tracker.config.out_of_view_fraction,
+            self._filler, times, self._phone_frames, self.tracker.image_size,
+            self.tracker.config.out_of_view_fraction, heading=self._offline_heading(),
         )  # fmt: skip
         if self.config.stitch_by_phone:
             tracks, joined = stitch_by_phone(tracks, times, self.config.stitch_max_gap_s)
@@ -543,6 +839,33 @@ class Pipeline:
                     got = {tid: ph for tid, ph in got.items()
                            if sc[row[tid], col[ph]] >= pcfg.join_veto}  # fmt: skip
         return [dataclasses.replace(t, phone_id=got.get(t.id)) for t in tracks]
+
+    def heading_calibration(self, *, trusted_only: bool = False) -> HeadingCalibration | None:
+        """The online heading estimate of every phone seen so far (with segments and the
+        camera's north), or None when the pipeline runs without it
+        (`PipelineConfig.heading_bearing` off, no matcher or no camera). `trusted_only`:
+        the offsets of the phones below `heading_min_walk_s` / above
+        `heading_max_std_deg` are NaN, as the infiller gets them."""
+        if self._heading is None:
+            return None
+        cfg = self.config
+        if not trusted_only:
+            return self._heading.calibration()
+        return self._heading.calibration(min_walk_s=cfg.heading_min_walk_s,
+                                         max_std_deg=cfg.heading_max_std_deg)  # fmt: skip
+
+    @property
+    def heading_ms(self) -> list[float]:
+        """Milliseconds of each frame's heading update (empty without the estimator)."""
+        return [] if self._heading is None else list(self._heading.ms)
+
+    def _offline_heading(self) -> HeadingCalibration | None:
+        """The estimate at the end of the run for the offline fills, trusted phones only."""
+        if self._heading is None:
+            return None
+        cfg = self.config
+        return self._heading.calibration(min_walk_s=cfg.heading_min_walk_s,
+                                         max_std_deg=cfg.heading_max_std_deg, full=False)  # fmt: skip
 
     def flush(self) -> list[FrameResult]:
         """Finalise and return the frames still waiting in the lag window (end of stream)."""
@@ -685,8 +1008,14 @@ class Pipeline:
         mask = batch.mask
         if not mask.any(axis=1).any():
             return
+        if self._heading is not None:  # each matched window's bearing (24 phone channels)
+            phones = [self._hist[tid].phone or None for _, tid, _ in windows]
+            cfg = self.config
+            cal = self._heading.calibration(min_walk_s=cfg.heading_min_walk_s,
+                                            max_std_deg=cfg.heading_max_std_deg, full=False)  # fmt: skip
+            batch = _batch_with_bearing(batch, cal, phones)
         self.fill_calls += 1
-        res = self.infiller.fill(batch)  # type: ignore[union-attr]
+        res = self._filler.fill(batch)  # type: ignore[union-attr]
         out = np.asarray(res.layouts, np.float64)
         spread = None if res.spread is None else np.asarray(res.spread, np.float64)
         pending = {r.frame: r for r in self._pending}
@@ -727,7 +1056,7 @@ class Pipeline:
         if not np.isfinite(new[:4]).all() or new[2] <= 0 or new[3] <= 0:
             return
         if kind == "ext" and np.isfinite(sp[:2]).all():
-            if max(sp[0], sp[1]) > self.config.max_spread_frac * new[3]:
+            if max(sp[0], sp[1]) > self._spread_frac * new[3]:
                 h.extending = False
                 h.ahead.clear()
                 return

@@ -29,6 +29,7 @@ __all__ = [
     "build_pipeline",
     "calibration_usable",
     "focal_from_phones",
+    "heading_camera",
     "needs_calibration",
     "phone_range_pairs",
     "resolve_detector",
@@ -352,6 +353,8 @@ def build_pipeline(
     detect_every: int = 1,
     progress: bool = False,
     matcher_config: Any = None,  # noqa: ANN401  (an association.matcher.MatcherConfig)
+    heading_bearing: bool = True,
+    extend_hidden: bool = True,
 ) -> Pipeline:
     """A Pipeline sized to an open `Sequence`.
 
@@ -364,6 +367,8 @@ def build_pipeline(
         checkpoint: for ltrajdiff, a checkpoint instead of the shipped weights.
         max_gap_s: longest gap filled (default: 15 s with phones, else the track buffer).
         lag_frames, stitch: `PipelineConfig.lag_frames`, `.stitch_by_motion`.
+        heading_bearing, extend_hidden: `PipelineConfig.heading_bearing` (the online heading
+            estimate on the sequence's camera, `heading_camera`), `.extend_hidden`.
         matcher_config: the phone matcher's `MatcherConfig` (None: its defaults).
         samples, seed: the learned filler's samples per window and seed.
         tracker_config: a `TrackerConfig` (default `TrackerConfig()`).
@@ -429,13 +434,11 @@ def build_pipeline(
     inf = make_infiller(
         spec, max_gap_s=gap, samples=samples, seed=seed, checkpoint=ckpt, camera=seq.camera,
     )  # fmt: skip
-    pipe = Pipeline(
-        det,
-        tracker,
-        matcher,
-        inf,
-        config=PipelineConfig(lag_frames=lag_frames, stitch_by_motion=bool(stitch)),
-    )
+    pcfg = PipelineConfig(
+        lag_frames=lag_frames, stitch_by_motion=bool(stitch),
+        heading_bearing=bool(heading_bearing), extend_hidden=bool(extend_hidden),
+    )  # fmt: skip
+    pipe = Pipeline(det, tracker, matcher, inf, config=pcfg, camera=heading_camera(seq))
     pipe.calibration = calibration
     pipe.calibration_boxes = boxes
     pipe.detect_every = int(detect_every)
@@ -541,11 +544,19 @@ def save_sequence(
     return d
 
 
+def heading_camera(seq: Any) -> Any:  # noqa: ANN401
+    """The camera the heading calibration puts tracks on the ground with: the sequence's
+    (camera.json or its self-calibration), else the default for its image size (no height:
+    box centres at their depth)."""
+    from trackfuse.geometry import CameraModel
+
+    return seq.camera if seq.camera is not None else CameraModel.default(*seq.info.image_size)
+
+
 def write_heading(out_dir: str | Path, tracks: list[Track], seq: Any) -> Path | None:  # noqa: ANN401
     """out_dir/heading.json: the phones' heading offsets and the camera's north from the
     matched tracks (`trackfuse.heading.calibrate_tracks`; camera.json's north_deg when given),
     written atomically; None (nothing written) for a sequence without phone IMU logs."""
-    from trackfuse.geometry import CameraModel
     from trackfuse.heading import calibrate_tracks, write_heading_json
 
     if getattr(seq, "imu", None) is None:
@@ -553,7 +564,7 @@ def write_heading(out_dir: str | Path, tracks: list[Track], seq: Any) -> Path | 
     series = seq.phone_series()
     if series is None or len(series.phone_ids) == 0:
         return None
-    cam = seq.camera if seq.camera is not None else CameraModel.default(*seq.info.image_size)
+    cam = heading_camera(seq)
     cal = calibrate_tracks(
         tracks, series.times, series.phone_ids.tolist(), series.imu, cam,
         known_north_deg=getattr(cam, "north_deg", None),
@@ -595,6 +606,7 @@ def track_sequence(
     detect_every: int = 1,
     save_as: str | Path | None = None,
     uncalibrated_phones: bool = False,
+    heading_bearing: bool = True,
 ) -> TrackRun:
     """Track one input; write out_dir/tracks.txt, tracks.csv, heading.json (with phone logs,
     `write_heading`) (+ annotated.mp4, and calibration.json when the camera was
@@ -607,7 +619,7 @@ def track_sequence(
     canvas); `save_as` writes the input out as a sequence folder (`save_sequence`);
     `uncalibrated_phones` tells the online matcher the phones' FTM may read a constant offset
     (`association.matcher.UNCALIBRATED_PHONES`; the offline phone paths estimate each phone's
-    offset either way).
+    offset either way); `heading_bearing`: `PipelineConfig.heading_bearing`.
 
     Raises:
         FileNotFoundError: an input that does not exist; a checkpoint that is absent.
@@ -632,6 +644,7 @@ def track_sequence(
             max_gap_s=max_gap_s, depth=depth, tracker_config=cfg, lag_frames=lag_frames,
             score_norm=score_norm, stitch=stitch, detect_every=detect_every,
             matcher_config=_matcher_config(uncalibrated_phones),
+            heading_bearing=heading_bearing,
         )  # fmt: skip
         pipe = build_pipeline(seq, calibrate=calibrate, progress=progress, **opts)
         recorder = None

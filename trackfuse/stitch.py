@@ -33,13 +33,14 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
 from trackfuse import boxes as bx
-from trackfuse.channels import PHONE_CHANNELS
+from trackfuse.channels import BEARING_PHONE_CHANNELS, PHONE_CHANNELS
 from trackfuse.config import bounded, check_bounds
 from trackfuse.fill.base import InfillBatch, Infiller
 from trackfuse.types import PhoneFrame, Source, State, Track
@@ -489,6 +490,9 @@ class GapFill:
         phone_frames: the run's `PhoneFrame | None` per frame (empty: no phone features).
         image_size: (w, h) pixels, for the hidden states; None: every filled frame occluded.
         out_of_view_fraction: the tracker's threshold (`TrackerConfig.out_of_view_fraction`).
+        heading: a `trackfuse.heading.HeadingCalibration`: the phone arrays of the tracks
+            with a phone carry its bearing (BEARING_PHONE_CHANNELS, 24 columns,
+            `HeadingCalibration.with_bearing`); None: PHONE_CHANNELS only.
     """
 
     infiller: Infiller | None
@@ -496,6 +500,7 @@ class GapFill:
     phone_frames: Sequence[PhoneFrame | None] = ()
     image_size: tuple[int, int] | None = None
     out_of_view_fraction: float = 0.5
+    heading: Any = None
 
     def fill(self, tracks: list[Track]) -> list[Track]:
         """The missing frames of `tracks` between their first and last frame, filled in one
@@ -503,6 +508,8 @@ class GapFill:
         times = self.times
         spans = [np.arange(t.frames[0], t.frames[-1] + 1) for t in tracks]
         pf_list = self.phone_frames
+        heading = self.heading
+        n_ch = N_PHONE_FEATURES if heading is None else len(BEARING_PHONE_CHANNELS)
         rows = []
         for tr, span in zip(tracks, spans):
             pos = tr.frames - span[0]
@@ -519,10 +526,10 @@ class GapFill:
                         pf = pf_list[f - 1] if f - 1 < len(pf_list) else None
                         if pf is not None and tr.phone_id in set(pf.ids.tolist()):
                             phone[j] = pf.features()[pf.index_of(tr.phone_id)]
+                if heading is not None:  # NaN bearing without a phone
+                    phone = heading.with_bearing([tr.phone_id or None], phone[None])[0]
             rows.append((lay, mask, times[span - 1], phone))
-        batch = InfillBatch.pack(
-            rows, self.image_size, phone_channels=N_PHONE_FEATURES if pf_list else None
-        )
+        batch = InfillBatch.pack(rows, self.image_size, phone_channels=n_ch if pf_list else None)
         res = self.infiller.fill(batch)  # type: ignore[union-attr]
         filled_all = np.asarray(res.layouts, np.float64)
         sp_all = None if res.spread is None else np.asarray(res.spread, np.float64)

@@ -49,7 +49,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -1196,7 +1196,7 @@ class Tracker:
         self._next_id += max(0, int(k))
         return first
 
-    def finalize(self, infiller: Infiller | None = None) -> list[Track]:
+    def finalize(self, infiller: Infiller | None = None, *, heading: Any = None) -> list[Track]:  # noqa: ANN401
         """Whole histories of the confirmed tracks, hidden spans filled by `infiller`.
 
         A track runs from its first to its last observation (plus the trailing Kalman frames
@@ -1206,6 +1206,10 @@ class Tracker:
         infiller leaves NaN keep their Kalman box, or are dropped where there is none (a
         re-identified track's frames after the old track was removed). Without an infiller
         hidden frames keep their Kalman boxes (source kalman).
+
+        `heading`: a `trackfuse.heading.HeadingCalibration`; the phone arrays of the tracks
+        with a phone then carry its bearing (BEARING_PHONE_CHANNELS, 24 columns,
+        `HeadingCalibration.with_bearing`). None: PHONE_CHANNELS.
 
         Returns:
             Tracks sorted by id; the tracker can keep running afterwards.
@@ -1258,7 +1262,7 @@ class Tracker:
             for p in pieces:
                 _interpolate_skipped(p, times)
         if infiller is not None:
-            self._fill(pieces, infiller, times)
+            self._fill(pieces, infiller, times, heading)
         tracks = []
         for p in pieces:
             ok = np.isfinite(p["lay"][:, :4]).all(axis=1)
@@ -1300,16 +1304,23 @@ class Tracker:
         return {"id": tid, "frames": span, "lay": d_lay, "state": d_state,
                 "source": d_source, "score": d_score}  # fmt: skip
 
-    def _fill(self, pieces: list[dict], infiller: Infiller, times: F64) -> None:
+    def _fill(
+        self,
+        pieces: list[dict],
+        infiller: Infiller,
+        times: F64,
+        heading: Any = None,  # noqa: ANN401
+    ) -> None:
         gapped = [p for p in pieces if (p["state"] != State.OBSERVED).any()]
         if not gapped:
             return
         with_phone = [self._phone_of.get(p["id"]) for p in gapped]
-        n_phone = None
+        n_phone = n_batch = None
         if any(with_phone) and any(pf is not None for pf in self._phone_frames):
-            from trackfuse.channels import PHONE_CHANNELS
+            from trackfuse.channels import BEARING_PHONE_CHANNELS, PHONE_CHANNELS
 
             n_phone = len(PHONE_CHANNELS)
+            n_batch = n_phone if heading is None else len(BEARING_PHONE_CHANNELS)
         rows = []
         for i, p in enumerate(gapped):
             obs = p["state"] == State.OBSERVED
@@ -1322,8 +1333,10 @@ class Tracker:
                     pf = self._phone_frames[fr - 1]
                     if pf is not None and pid in set(pf.ids.tolist()):
                         ph[k] = pf.features()[pf.index_of(pid)]
+                if heading is not None:
+                    ph = heading.with_bearing([pid], ph[None])[0]
             rows.append((lay, obs, times[p["frames"] - 1], ph))
-        batch = InfillBatch.pack(rows, self.image_size, phone_channels=n_phone)
+        batch = InfillBatch.pack(rows, self.image_size, phone_channels=n_batch)
         layouts = batch.layouts
         result = infiller.fill(batch)
         out = np.asarray(result.layouts, dtype=np.float64)

@@ -17,7 +17,9 @@ and writes DIR/recovery.md, DIR/recovery.json and DIR/recovery.png.
 Rows (`CONFIGS`): camera-only; + linear interpolation; + Kalman smoothing (these three as
 ByteTrack outputs them: one id per tracker track); + linear + motion stitching
 (trackfuse.stitch, camera only); + phones (linear);
-+ phones + PDR (phone dead reckoning, trackfuse.fill.pdr);
++ phones + PDR (phone dead reckoning, trackfuse.fill.pdr, with each matched phone's
+calibrated direction of walking, `PipelineConfig.heading_bearing`); + phones + PDR, no heading
+(the same without the bearing);
 + phones + LTrajDiff (when the shipped checkpoint exists; other learned fillers with
 `--checkpoint NAME=PATH`). Columns: HOTA, IDF1, IDSW, occluded_recall, occluded_iou (short and
 long gaps), IoU-D on hidden spans, and frames per second of the whole pipeline (tracker,
@@ -55,6 +57,7 @@ CONFIGS: tuple[RunConfig, ...] = (
     RunConfig("camera + linear + motion stitching", False, "linear"),
     RunConfig("camera + phones", True, "linear"),
     RunConfig("camera + phones + PDR", True, "pdr"),
+    RunConfig("camera + phones + PDR, no heading", True, "pdr", heading_bearing=False),
     RunConfig("camera + phones + LTrajDiff", True, "ltrajdiff"),
 )
 

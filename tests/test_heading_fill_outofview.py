@@ -1,0 +1,37 @@
+"""The out-of-view experiment (`python -m trackfuse.experiments.outofview`) end to end on one
+short scene: its report files and their shape."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from trackfuse.experiments import outofview as ov
+
+
+def test_experiment_writes_its_report(tmp_path: Path) -> None:
+    out = tmp_path / "ov"
+    argv = ["--out", str(out), "--seeds", "2000000", "--presets", "campus", "--frames", "150"]
+    assert ov.main(argv) == 0
+    doc = json.loads((out / "outofview.json").read_text())
+    summ = doc["summary"]
+    assert [n for n, _ in ov.ROWS] == [k for k in summ if k != "heading_changed"]
+    assert set(summ["heading_changed"]) == set(ov.VIEWS)
+    for row in (summ[n] for n, _ in ov.ROWS):
+        for view in ov.VIEWS:
+            assert len(row[view]["bins"]) == len(ov.BINS_S) - 1
+        assert set(ov.COMPARE_COLUMNS) <= set(row["compare"])
+    assert summ["extension + heading"]["heading_ms_per_frame"] is not None
+    assert summ["extension off"]["heading_ms_per_frame"] is None
+    md = (out / "outofview.md").read_text()
+    assert "extension + heading" in md and "Re-entry" in md
+    assert (out / "outofview.png").stat().st_size > 1000
+
+
+def test_experiment_refuses_train_seeds_and_moving_cameras(tmp_path: Path) -> None:
+    with pytest.raises(SystemExit):
+        ov.main(["--out", str(tmp_path), "--seeds", "5"])
+    with pytest.raises(SystemExit):
+        ov.main(["--out", str(tmp_path), "--presets", "street"])
