@@ -445,6 +445,12 @@ class HeadingEstimator:
             n = np.linalg.norm(self._posture_sum, axis=-1, keepdims=True)
             return np.where(n > 0, self._posture_sum / n, np.nan)
 
+    @property
+    def axis(self) -> F64:
+        """(P, 3) each phone's pointing vector of its current segment (phone frame; NaN
+        before its first sample), a copy: what `HeadingCalibration.direction` needs."""
+        return self._axis.copy()
+
     def segments(self, t_end: float | None = None) -> list[list[Segment]]:
         """Per phone: its closed segments plus the current one (ending at `t_end`, default the
         phone's last sample)."""
@@ -943,7 +949,7 @@ def calibrate_tracks(
     up = est.posture_up
     off, sd, ws = est.offset_deg, est.std_deg, est.walking_s
     north = camera_north(ids, off, sd, ws, up, known_deg=known_north_deg, config=cfg)
-    return HeadingCalibration(ids, off, sd, ws, est.segments(), up, north, cfg, est._axis.copy())
+    return HeadingCalibration(ids, off, sd, ws, est.segments(), up, north, cfg, est.axis)
 
 
 def write_heading_json(

@@ -445,7 +445,7 @@ class _OnlineHeading:
             ids += est.phone_ids
             # the estimator's pointing vectors (phone frame), as calibrate_tracks reads them
             parts.append((est.offset_deg, est.std_deg, est.walking_s, est.posture_up,
-                          est._axis.copy()))  # fmt: skip
+                          est.axis))  # fmt: skip
             if full:
                 segs += est.segments()
         if parts:
