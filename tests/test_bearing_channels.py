@@ -128,3 +128,25 @@ def test_predictor_takes_24_channel_batches(tmp_path) -> None:
             np.testing.assert_array_equal(a, b)
         else:
             assert not np.array_equal(a, b)  # the bearing is read
+
+
+def test_track_cli_heading_bearing_switch(tmp_path) -> None:
+    """`trackfuse track --no-heading-bearing` is `track_sequence(heading_bearing=False)`."""
+    from dataclasses import replace
+
+    from trackfuse.cli import main
+    from trackfuse.run import track_sequence
+    from trackfuse.sim import SimConfig
+    from trackfuse.sim.scene import simulate_scene, write_scene
+
+    base = SimConfig()
+    cfg = replace(base, sensors=replace(base.sensors, north_offset_deg=-70.0))
+    write_scene(simulate_scene("campus", 4, 200, render=False, config=cfg), tmp_path / "s",
+                video=False)  # fmt: skip
+    args = ["track", str(tmp_path / "s"), "--detector", "file", "--infill", "pdr",
+            "--calibrate", "off", "--no-progress", "--out"]  # fmt: skip
+    assert main([*args, str(tmp_path / "cli"), "--no-heading-bearing"]) == 0
+    track_sequence(tmp_path / "s", tmp_path / "api", detector="file", infill="pdr",
+                   calibrate="off", progress=False, heading_bearing=False)  # fmt: skip
+    cli = (tmp_path / "cli" / "tracks.txt").read_text()
+    assert cli and cli == (tmp_path / "api" / "tracks.txt").read_text()

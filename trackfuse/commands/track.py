@@ -162,6 +162,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "phone's offset either way)",
     )
     p.add_argument(
+        "--heading-bearing",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="estimate each matched phone's heading offset while tracking and give the gap "
+        "fillers its direction of walking relative to the camera (default on: phone dead "
+        "reckoning then walks on from a single seen box and past its 3 s extrapolation; "
+        "--no-heading-bearing gives the fills without it)",
+    )
+    p.add_argument(
         "--max-gap-s",
         type=float,
         default=None,
@@ -249,6 +258,7 @@ def run_track(args: argparse.Namespace) -> int:
         "detect_every": args.detect_every,
         "save_as": args.save_sequence,
         "uncalibrated_phones": args.uncalibrated_phones,
+        "heading_bearing": args.heading_bearing,
     }
     jobs = [(str(s), str(o), kw) for s, o in zip(seqs, outs)]
     show = not args.no_progress and len(jobs) > 1
