@@ -415,10 +415,13 @@ def phone_features(
     return full[..., cols]
 
 
-def sequence_bearings(seq: object, min_visibility: float) -> dict[str, F64]:
+def sequence_bearings(
+    seq: object, min_visibility: float, series: object | None = None
+) -> dict[str, F64]:
     """Per owner phone, (K,) the calibrated bearing (degrees clockwise from the optical axis)
     on every frame of the sequence (module docs), from the owners' seen gt boxes; {} when the
-    sequence has no camera model, no IMU or no owner seen walking."""
+    sequence has no camera model, no IMU or no owner seen walking. `series`: the sequence's
+    `phone_series()` when the caller has it (else it is read here)."""
     from types import SimpleNamespace
 
     from trackfuse.boxes import tlwh_to_cxcywh
@@ -426,7 +429,8 @@ def sequence_bearings(seq: object, min_visibility: float) -> dict[str, F64]:
     from trackfuse.heading import calibrate_tracks
 
     cam = getattr(seq, "camera", None)
-    series = seq.phone_series()  # type: ignore[attr-defined]
+    if series is None:
+        series = seq.phone_series()  # type: ignore[attr-defined]
     gt = seq.gt  # type: ignore[attr-defined]
     if cam is None or series is None or gt is None or not seq.owners:  # type: ignore[attr-defined]
         return {}
@@ -504,7 +508,7 @@ def windows_from_sequence(path: str | Path, cfg: WindowConfig) -> Windows:
     phone_ids = [str(p) for p in series.phone_ids]
     n_frames = len(series.times)
     bearings = (
-        sequence_bearings(seq, cfg.min_visibility)
+        sequence_bearings(seq, cfg.min_visibility, series)
         if any(c in cfg.channels for c in BEARING_CHANNELS)
         else {}
     )

@@ -510,7 +510,9 @@ def _hard_row(r: Runner, name: str, cases: dict) -> dict:
                 filler.append(r.infiller(name, path))
             return evaluate(filler[0], ww, m)
 
-        res = r.result(f"hard-{name}-seed0-{mk}", run, path)
+        # the 1-of-50 mask is Table 2's (same masks): its cached evaluation is reused
+        key = f"{name}-full-seed0-1_of_50" if mk == "1_of_50" else f"hard-{name}-seed0-{mk}"
+        res = r.result(key, run, path)
         row[mk] = {key: res[key] for key in ("mse_t", "iou_d", "depth_rmse_m")}
     return row
 
