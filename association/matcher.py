@@ -713,6 +713,45 @@ class PhoneMatcher:
             if pid not in self._assignment.values():
                 self._assignment[tid] = pid
 
+    def rename(self, new: int, old: int) -> None:
+        """Adopt a re-identification made outside this matcher (`Tracker.relink`): track `new`
+        is track `old` from now on; its history, evidence and phone move to `old`."""
+        self._rename(int(new), int(old))
+
+    def range_z(
+        self, phone_id: str, layouts: NDArray[np.float64], phones: PhoneFrame | None
+    ) -> NDArray[np.float64]:
+        """How far a phone's FTM range is from each layout's camera range, in combined stds.
+
+        The reading is this frame's, else the phone's latest within 2 s (aged); the phone's
+        offset interval (`MatcherConfig.ftm_offset_range_m`, narrowed to its online estimate
+        once known; none: 0) is allowed for; the stds are `birth_support`'s.
+
+        Args:
+            phone_id: the phone.
+            layouts: (N, 5) [cx, cy, w, h, depth] px / m.
+            phones: this frame's readings, or None.
+        Returns:
+            (N,) z (0: within the offset interval), NaN where the phone has no reading or a
+            layout no camera range.
+        """
+        det = np.asarray(layouts, dtype=np.float64).reshape(-1, 5)
+        out = np.full(len(det), np.nan)
+        if not len(det):
+            return out
+        col = {p: j for j, p in enumerate(phones.ids.tolist())} if phones is not None else {}
+        t = float(phones.t) if phones is not None else float(self._last_t or 0.0)
+        reading = self._ftm_reading(str(phone_id), phones, col, t)
+        if reading is None:
+            return out
+        r_cam = geo.track_range(det, self.camera, self.config.receiver_height_m)
+        lo, hi = (0.0, 0.0) if self._offsets is None else self._offsets.interval(str(phone_id))
+        with np.errstate(invalid="ignore"):
+            shifted = r_cam + np.clip(reading[0] - r_cam, lo, hi)
+            ok = np.isfinite(r_cam) & (r_cam > 0)
+            out[ok] = self._range_z(reading, shifted[ok])
+        return out
+
     def _rename(self, new: int, old: int) -> None:
         if new in self._tracks:
             ring_new = self._tracks.pop(new)

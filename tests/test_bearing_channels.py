@@ -130,8 +130,16 @@ def test_predictor_takes_24_channel_batches(tmp_path) -> None:
             assert not np.array_equal(a, b)  # the bearing is read
 
 
-def test_track_cli_heading_bearing_switch(tmp_path) -> None:
-    """`trackfuse track --no-heading-bearing` is `track_sequence(heading_bearing=False)`."""
+@pytest.mark.parametrize(
+    ("flag", "kw"),
+    [
+        ("--no-heading-bearing", {"heading_bearing": False}),
+        ("--relink-ghosts", {"relink_ghosts": True}),
+    ],
+)
+def test_track_cli_heading_switches(tmp_path, flag, kw) -> None:
+    """`trackfuse track --no-heading-bearing` is `track_sequence(heading_bearing=False)`, and
+    `--relink-ghosts` is `track_sequence(relink_ghosts=True)`."""
     from dataclasses import replace
 
     from trackfuse.cli import main
@@ -145,8 +153,8 @@ def test_track_cli_heading_bearing_switch(tmp_path) -> None:
                 video=False)  # fmt: skip
     args = ["track", str(tmp_path / "s"), "--detector", "file", "--infill", "pdr",
             "--calibrate", "off", "--no-progress", "--out"]  # fmt: skip
-    assert main([*args, str(tmp_path / "cli"), "--no-heading-bearing"]) == 0
+    assert main([*args, str(tmp_path / "cli"), flag]) == 0
     track_sequence(tmp_path / "s", tmp_path / "api", detector="file", infill="pdr",
-                   calibrate="off", progress=False, heading_bearing=False)  # fmt: skip
+                   calibrate="off", progress=False, **kw)  # fmt: skip
     cli = (tmp_path / "cli" / "tracks.txt").read_text()
     assert cli and cli == (tmp_path / "api" / "tracks.txt").read_text()

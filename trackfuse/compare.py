@@ -56,8 +56,9 @@ class RunConfig:
     ltrajdiff | checkpoint path), the longest filled gap (None: the pipeline's default),
     whether fragments are joined by motion (`PipelineConfig.stitch_by_motion`; the
     camera-only baselines run without, as ByteTrack does), whether the filler gets each
-    matched phone's calibrated bearing (`PipelineConfig.heading_bearing`) and whether hidden
-    tracks with a phone are extended (`PipelineConfig.extend_hidden`)."""
+    matched phone's calibrated bearing (`PipelineConfig.heading_bearing`), whether hidden
+    tracks with a phone are extended (`PipelineConfig.extend_hidden`) and whether people who
+    come back into view are re-linked by their phone's ghost (`PipelineConfig.relink_ghosts`)."""
 
     name: str
     phones: bool
@@ -66,6 +67,7 @@ class RunConfig:
     stitch: bool = True
     heading_bearing: bool = True
     extend_hidden: bool = True
+    relink_ghosts: bool = False
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -192,7 +194,7 @@ def run_config(
         pipe = build_pipeline(
             seq, infill=cfg.infill, phones=cfg.phones, checkpoint=checkpoint,
             max_gap_s=cfg.max_gap_s, stitch=cfg.stitch, heading_bearing=cfg.heading_bearing,
-            extend_hidden=cfg.extend_hidden,
+            extend_hidden=cfg.extend_hidden, relink_ghosts=cfg.relink_ghosts,
         )  # fmt: skip
         t0 = time.perf_counter()
         tracks = run_sequence(pipe, seq)

@@ -65,6 +65,7 @@ from trackfuse.heading import (
     track_bearing_deg,
     track_ground,
 )
+from trackfuse.relink import GhostRelinker, RelinkConfig
 from trackfuse.stitch import (
     GapFill,
     MotionStitchConfig,
@@ -187,6 +188,18 @@ class PipelineConfig:
             reach further. Higher keeps such extensions longer (to `max_extend_s`), and lets
             every other predicted box grow wider before its extension stops.
         heading: the estimator's thresholds (`trackfuse.heading.HeadingConfig`).
+        relink_ghosts: with `extend_hidden` and `heading_bearing` on (and a matcher), keep
+            dead-reckoning each phone owner lost at the image's edge on the ground past the
+            extension's window (`trackfuse.relink.GhostRelinker`: along the phone's trusted
+            bearing, at the speed the person walked at while seen), and give a track born
+            at the edge near exactly one such ghost, walking the phone's way, the id its
+            person left with, at once (`Tracker.relink`; the frames not emitted yet are
+            renamed too). Off by default: on the held-out simulated scenes 5 of its 12
+            re-links joined the same person and 7 a stranger who came in where the owner
+            was expected (docs/heading.md, "Back in view"). Off, young tracks wait for the
+            matcher's phone evidence (seconds), and the first boxes of a returning person
+            carry a new id online.
+        relink: the ghosts' gates and lifetimes (`trackfuse.relink.RelinkConfig`).
     """
 
     lag_frames: int = bounded(10, 0, 10_000, integer=True)
@@ -209,6 +222,8 @@ class PipelineConfig:
     heading_sample_s: float = bounded(0.5, 0.0, 60.0)
     heading_max_spread_frac: float = bounded(1.0, 0.0, 100.0)
     heading: HeadingConfig = field(default_factory=HeadingConfig)
+    relink_ghosts: bool = False
+    relink: RelinkConfig = field(default_factory=RelinkConfig)
 
     def __post_init__(self) -> None:
         check_bounds(self)
@@ -600,6 +615,9 @@ class Pipeline:
             if infiller is not None:
                 self._filler = _BearingFallback(infiller)
         cfg = self.config
+        self._relinker: GhostRelinker | None = None
+        if cfg.relink_ghosts and cfg.extend_hidden and self._heading is not None:
+            self._relinker = GhostRelinker(cam, tracker.image_size, cfg.relink)
         self._spread_frac = cfg.max_spread_frac if self._heading is None else max(
             cfg.max_spread_frac, cfg.heading_max_spread_frac
         )  # fmt: skip
@@ -642,6 +660,13 @@ class Pipeline:
             self.tracker_ms.append((time.perf_counter() - t0) * 1e3)
         self.frame = k
         tk = float(ft.t)
+        ids = ft.ids
+        for new, old in self.tracker.relinked_now.items():  # the identity hook's, this frame
+            self._adopt(new, old)
+        if self._relinker is not None:
+            relinked = self._relink_ghosts(phone_readings)
+            if relinked:
+                ids = np.array([relinked.get(int(i), int(i)) for i in ft.ids.tolist()], np.int64)
         if self._keep:
             self._times.append(tk)
             if self.config.stitch_by_phone or self.config.offline_phones:
@@ -653,7 +678,7 @@ class Pipeline:
         seen_now: set[int] = set()
         matched_seen: list[_History] = []  # detected this frame with a phone label
         for i in range(len(ft)):
-            tid = int(ft.ids[i])
+            tid = int(ids[i])
             seen_now.add(tid)
             h = self._hist.get(tid)
             if h is None:
@@ -700,6 +725,8 @@ class Pipeline:
                     del self._hist[tid]
         if self._heading is not None:
             self._heading.update(k, tk, phone_readings, matched_seen)
+        if self._relinker is not None:
+            self._update_ghosts(k, tk, phone_readings)
         self._pending.append(rec)
         if windows:
             self._fill_windows(windows, k)
@@ -875,6 +902,134 @@ class Pipeline:
         return out
 
     # -- helpers --------------------------------------------------------------------------
+    # -- ghosts (trackfuse.relink) ------------------------------------------------------------
+    def _relink_ghosts(self, pf: PhoneFrame | None) -> dict[int, int]:
+        """Young tracks near exactly one ghost take its id (`Tracker.relink`, the matcher's
+        `rename`, and this pipeline's history and unemitted frames): {young id: old id}."""
+        rl = self._relinker
+        assert rl is not None
+        if not rl.ghosts:
+            return {}
+        w = rl.config.window_s
+        young = self.tracker.young_tracks(w)
+        if len(young) == 0:
+            return {}
+        cands = set(self.tracker.reid_candidates().ids.tolist())
+        phones = [str(p or "") for p in young.phone_ids.tolist()]
+        rz = None
+        range_z = getattr(self.matcher, "range_z", None)
+        if callable(range_z):
+            rz = {g.phone: range_z(g.phone, young.layouts, pf) for g in rl.ghosts.values()}
+        first = young.layouts.copy()  # each young track's first seen box (born now: its box)
+        first_t = np.full(len(young), float(young.t))
+        for i, tid in enumerate(young.ids.tolist()):
+            h = self._hist.get(int(tid))
+            if h is not None:
+                obs = [(t, lay) for t, lay, ob in zip(h.times, h.layouts, h.observed) if ob]
+                if obs:
+                    first_t[i], first[i] = obs[0]
+        edge = rl.at_edge(first)
+        # direction of walking since birth: first seen box -> now, over min_track_s at least
+        g0, g1 = rl.ground(first), rl.ground(young.layouts)
+        dx, dz = g1[:, 0] - g0[:, 0], g1[:, 1] - g0[:, 1]
+        span = float(young.t) - first_t
+        with np.errstate(invalid="ignore", divide="ignore"):
+            walks = (span >= rl.config.min_track_s) & (np.hypot(dx, dz) / span >= 0.3)
+            heading = np.where(walks, np.degrees(np.arctan2(dx, dz)), np.nan)
+        others = None
+        if rl.config.rivals:
+            from trackfuse.tracker import TrackStatus
+
+            snap = self.tracker.snapshot()
+            seen = (snap.status == TrackStatus.TRACKED) & (snap.states == State.OBSERVED)
+            others = (snap.ids[seen], snap.first_t[seen], snap.layouts[seen])
+        mapping = rl.match(young.ids, young.first_t, young.layouts, phones, cands, edge, rz,
+                           heading, others)  # fmt: skip
+        if not mapping:
+            return {}
+        self.tracker.relink(mapping, w)
+        rename = getattr(self.matcher, "rename", None)
+        for new, old in mapping.items():
+            if callable(rename):
+                rename(new, old)
+            self._adopt(new, old)
+        return mapping
+
+    def _adopt(self, new: int, old: int) -> None:
+        """Track `new` became `old`: merge its history into old's, rename its rows in the
+        frames not emitted yet (an observed row replaces old's extension there)."""
+        h_new = self._hist.pop(new, None)
+        h_old = self._hist.get(old)
+        if h_new is not None and h_old is None:
+            self._hist[old] = h_new
+        elif h_new is not None and h_old is not None:
+            rows = {f: (t, lay, ob) for f, t, lay, ob in
+                    zip(h_old.frames, h_old.times, h_old.layouts, h_old.observed)}  # fmt: skip
+            for f, t, lay, ob in zip(h_new.frames, h_new.times, h_new.layouts, h_new.observed):
+                if ob or f not in rows:
+                    rows[f] = (t, lay, ob)
+            w = self._window
+            h = self._new_history()
+            for f in sorted(rows)[-w:]:
+                t, lay, ob = rows[f]
+                h.frames.append(f)
+                h.times.append(t)
+                h.layouts.append(lay)
+                h.observed.append(ob)
+            h.last_obs_frame, h.last_obs_t = h_new.last_obs_frame, h_new.last_obs_t
+            h.last_score = h_new.last_score
+            h.phone = h_new.phone or h_old.phone
+            self._hist[old] = h
+        for rec in self._pending:
+            row = rec.rows.pop(new, None)
+            if row is not None:
+                rec.rows[old] = row
+        ext = self._extended.get(old)
+        if ext:  # frames the young track was seen in are no longer extension frames
+            for rec in self._pending:
+                row = rec.rows.get(old)
+                if row is not None and row.source != int(Source.PREDICTED):
+                    ext.pop(rec.frame, None)
+
+    def _update_ghosts(self, k: int, t: float, pf: PhoneFrame | None) -> None:
+        """Start a ghost for each phone track hidden this frame, end those seen again or whose
+        phone another track now holds in view, walk the rest to time t."""
+        rl = self._relinker
+        assert rl is not None and self._heading is not None
+        if pf is not None:
+            rl.observe_phones(t, pf.ids.tolist(), pf.imu)
+        held = self._held_phones()
+        seen = {tid for tid, h in self._hist.items() if h.last_obs_frame == k}
+        rl.end(seen & set(rl.ghosts))
+        for tid, h in self._hist.items():
+            if tid in seen or tid in rl.ghosts or not h.phone or h.hidden_since_t != t:
+                continue
+            obs = np.array(h.observed, bool)
+            if not obs.any():
+                continue
+            lay = np.array(h.layouts)[obs]
+            ev = getattr(self.matcher, "evidence", None)
+            e = float(ev(tid, h.phone)) if callable(ev) else float("nan")
+            rl.start(tid, h.phone, h.last_obs_t, lay, np.array(h.times)[obs], e)
+        for tid in list(rl.ghosts):
+            owner = held.get(rl.ghosts[tid].phone)
+            if owner is not None and owner != tid and owner in seen:
+                rl.end([tid])
+        if not rl.ghosts:
+            return
+        cfg = self.config
+        cal = self._heading.calibration(min_walk_s=cfg.heading_min_walk_s,
+                                        max_std_deg=cfg.heading_max_std_deg, full=False)  # fmt: skip
+        bearing: dict[str, tuple[float, float]] = {}
+        if pf is not None:
+            col = {p: j for j, p in enumerate(pf.ids.tolist())}
+            for g in rl.ghosts.values():
+                j = col.get(g.phone)
+                if j is not None and g.phone not in bearing:
+                    b, sd = cal.direction(g.phone, pf.imu[j, QUAT])
+                    bearing[g.phone] = (float(b), float(sd))
+        rl.advance(t, bearing)
+
     def _detect(self, x: Any, k: int) -> Detections:  # noqa: ANN401
         if isinstance(x, Detections):
             return x

@@ -355,6 +355,7 @@ def build_pipeline(
     matcher_config: Any = None,  # noqa: ANN401  (an association.matcher.MatcherConfig)
     heading_bearing: bool = True,
     extend_hidden: bool = True,
+    relink_ghosts: bool = False,
 ) -> Pipeline:
     """A Pipeline sized to an open `Sequence`.
 
@@ -369,6 +370,8 @@ def build_pipeline(
         lag_frames, stitch: `PipelineConfig.lag_frames`, `.stitch_by_motion`.
         heading_bearing, extend_hidden: `PipelineConfig.heading_bearing` (the online heading
             estimate on the sequence's camera, `heading_camera`), `.extend_hidden`.
+        relink_ghosts: `PipelineConfig.relink_ghosts` (a person who walked out of the image
+            and comes back takes their old id at once, by their phone's dead reckoning).
         matcher_config: the phone matcher's `MatcherConfig` (None: its defaults).
         samples, seed: the learned filler's samples per window and seed.
         tracker_config: a `TrackerConfig` (default `TrackerConfig()`).
@@ -437,6 +440,7 @@ def build_pipeline(
     pcfg = PipelineConfig(
         lag_frames=lag_frames, stitch_by_motion=bool(stitch),
         heading_bearing=bool(heading_bearing), extend_hidden=bool(extend_hidden),
+        relink_ghosts=bool(relink_ghosts),
     )  # fmt: skip
     pipe = Pipeline(det, tracker, matcher, inf, config=pcfg, camera=heading_camera(seq))
     pipe.calibration = calibration
@@ -607,6 +611,7 @@ def track_sequence(
     save_as: str | Path | None = None,
     uncalibrated_phones: bool = False,
     heading_bearing: bool = True,
+    relink_ghosts: bool = False,
 ) -> TrackRun:
     """Track one input; write out_dir/tracks.txt, tracks.csv, heading.json (with phone logs,
     `write_heading`) (+ annotated.mp4, and calibration.json when the camera was
@@ -619,7 +624,8 @@ def track_sequence(
     canvas); `save_as` writes the input out as a sequence folder (`save_sequence`);
     `uncalibrated_phones` tells the online matcher the phones' FTM may read a constant offset
     (`association.matcher.UNCALIBRATED_PHONES`; the offline phone paths estimate each phone's
-    offset either way); `heading_bearing`: `PipelineConfig.heading_bearing`.
+    offset either way); `heading_bearing`, `relink_ghosts`: `PipelineConfig.heading_bearing`,
+    `.relink_ghosts`.
 
     Raises:
         FileNotFoundError: an input that does not exist; a checkpoint that is absent.
@@ -644,7 +650,7 @@ def track_sequence(
             max_gap_s=max_gap_s, depth=depth, tracker_config=cfg, lag_frames=lag_frames,
             score_norm=score_norm, stitch=stitch, detect_every=detect_every,
             matcher_config=_matcher_config(uncalibrated_phones),
-            heading_bearing=heading_bearing,
+            heading_bearing=heading_bearing, relink_ghosts=relink_ghosts,
         )  # fmt: skip
         pipe = build_pipeline(seq, calibrate=calibrate, progress=progress, **opts)
         recorder = None

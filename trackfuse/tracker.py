@@ -589,6 +589,8 @@ class Tracker:
         self._phone_frames: list[PhoneFrame | None] = []
         self._confirmed: set[int] = set()
         self._alias: dict[int, int] = {}  # re-identified id -> the id it took
+        #: the re-identifications of the latest update (and `relink` calls since): {young: old}
+        self.relinked_now: dict[int, int] = {}
         self._phone_of: dict[int, str] = {}  # the last phone each id had
         # Removed confirmed tracks (re-identification candidates).
         self._dormant = {
@@ -684,6 +686,7 @@ class Tracker:
             raise ValueError(f"t went backwards: {t} after {self.t}")
         dt = 0.0 if self.t is None else t - self.t
         self.frame, self.t = frame, t
+        self.relinked_now = {}
         if detections is None:
             return self._predict_only(dt, phones)
 
@@ -1122,6 +1125,51 @@ class Tracker:
         if mapping:
             self._apply_reid(dict(mapping), new_snap, cands)
 
+    def young_tracks(self, window_s: float) -> TrackSnapshot:
+        """The confirmed tracks observed this frame that were born at most `window_s` seconds
+        ago and not yet re-identified: the young tracks `relink` accepts."""
+        snap = self.snapshot()
+        young = (
+            (self._status == _TRACKED)
+            & ~self._reid_done
+            & (self.t - self._first_t <= float(window_s))
+            & (self._last_frame == self.frame)
+        )
+        sel = np.flatnonzero(young)
+        return TrackSnapshot(
+            snap.frame, snap.t, snap.ids[sel], snap.status[sel], snap.layouts[sel],
+            snap.velocities[sel], snap.foot_points[sel], snap.depth_rate[sel],
+            snap.states[sel], snap.first_t[sel], snap.phone_ids[sel],
+        )  # fmt: skip
+
+    def reid_candidates(self) -> ReidCandidates:
+        """The older tracks a young track may take the id of now (lost, or removed within
+        `reid_memory_s`; confirmed)."""
+        return self._candidates()
+
+    def relink(self, mapping: Mapping[int, int], window_s: float | None = None) -> None:
+        """Re-identify young tracks from outside the identity hook (e.g. the pipeline's phone
+        ghosts, `trackfuse.relink`): each young track `new` takes the id `old` as a hook's
+        `reidentify` answer would (the frames between become hidden frames for the gap
+        filler; `resolve_id(new)` gives `old` from then on).
+
+        Args:
+            mapping: {young track id: old track id}; the young ids from
+                `young_tracks(window_s)`, the old ones from `reid_candidates()`.
+            window_s: the young tracks' window (default `TrackerConfig.reid_window_s`).
+        Raises:
+            ValueError: a young id is not young, an old id is not a candidate or is used
+                twice, or the old track was seen after the young one was born.
+        """
+        if not mapping:
+            return
+        w = self.config.reid_window_s if window_s is None else float(window_s)
+        self._apply_reid(dict(mapping), self.young_tracks(w), self._candidates())
+
+    def resolve_id(self, track_id: int) -> int:
+        """The id a track id stands for now, after every re-identification."""
+        return int(self._resolve(np.array([int(track_id)], np.int64))[0])
+
     def _candidates(self) -> ReidCandidates:
         lost = self._status == TrackStatus.LOST
         d = self._dormant
@@ -1175,6 +1223,7 @@ class Tracker:
             elif self._phone[row][0]:
                 self._phone_of[old_id] = str(self._phone[row][0])
             self._alias[new_id] = old_id
+            self.relinked_now[new_id] = old_id
             self._confirmed.add(old_id)
 
     # -- offline ---------------------------------------------------------------------------

@@ -171,6 +171,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--no-heading-bearing gives the fills without it)",
     )
     p.add_argument(
+        "--relink-ghosts",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="keep dead-reckoning a phone owner who walked out of the image along the phone's "
+        "calibrated heading, and give the track born where they come back their old id at "
+        "once (off by default: on held-out simulated scenes about half of these re-links "
+        "joined a stranger who came in where the owner was expected; needs --heading-bearing)",
+    )
+    p.add_argument(
         "--max-gap-s",
         type=float,
         default=None,
@@ -259,6 +268,7 @@ def run_track(args: argparse.Namespace) -> int:
         "save_as": args.save_sequence,
         "uncalibrated_phones": args.uncalibrated_phones,
         "heading_bearing": args.heading_bearing,
+        "relink_ghosts": args.relink_ghosts,
     }
     jobs = [(str(s), str(o), kw) for s, o in zip(seqs, outs)]
     show = not args.no_progress and len(jobs) > 1

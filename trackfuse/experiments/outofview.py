@@ -15,7 +15,12 @@ get their own north, `trackfuse.sim.corpus.north_offset_deg`, as `simulate-corpu
 - extension, no heading: `heading_bearing=False` (the PDR filler's gyroscope fit alone);
 - extension + heading: `heading_bearing=True` (each matched window also carries its phone's
   calibrated direction of walking, `trackfuse.heading`, and extensions stop at the spread
-  gate `heading_max_spread_frac`).
+  gate `heading_max_spread_frac`);
+- extension + heading + ghosts: `relink_ghosts=True` as well (`trackfuse.relink`: a phone
+  owner lost at the image's edge is dead-reckoned on the ground, and a track born where they
+  come back takes their id at once). Each of its re-links is scored against the
+  simulator's identities (`relink_events`: the person of the old id's boxes before the exit
+  against the person of the young track's boxes after).
 
 Truth is the simulator's own (`trackfuse.sim.simulate_scene` in memory; gt.txt has no rows
 for people outside the image): each person's ground position (the body's centre, level frame
@@ -76,9 +81,19 @@ F64 = NDArray[np.float64]
 PRESETS = ("campus", "crowd")
 #: (name, PipelineConfig overrides) of the rows
 ROWS: tuple[tuple[str, dict[str, bool]], ...] = (
-    ("extension off", {"extend_hidden": False, "heading_bearing": False}),
-    ("extension, no heading", {"extend_hidden": True, "heading_bearing": False}),
-    ("extension + heading", {"extend_hidden": True, "heading_bearing": True}),
+    ("extension off", {"extend_hidden": False, "heading_bearing": False, "relink_ghosts": False}),
+    (
+        "extension, no heading",
+        {"extend_hidden": True, "heading_bearing": False, "relink_ghosts": False},
+    ),
+    (
+        "extension + heading",
+        {"extend_hidden": True, "heading_bearing": True, "relink_ghosts": False},
+    ),
+    (
+        "extension + heading + ghosts",
+        {"extend_hidden": True, "heading_bearing": True, "relink_ghosts": True},
+    ),
 )
 #: bins of seconds since the last in-view frame
 BINS_S: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 5.0, 10.0, math.inf)
@@ -249,6 +264,54 @@ def score_run(scene: Any, by_frame: dict, camera: Any) -> dict[str, Any]:  # noq
     return {"spells": spells}
 
 
+def _person_of(scene: Any, by_frame: dict, tid: int, frames: range) -> int | None:  # noqa: ANN401
+    """The ground-truth person (1-based id) most of track `tid`'s detected boxes on 0-based
+    `frames` overlap (IoU >= MATCH_IOU), or None."""
+    from collections import Counter
+
+    from trackfuse.types import Source
+
+    gt = scene.gt
+    votes: Counter[int] = Counter()
+    for f in frames:
+        got = by_frame.get(f + 1)
+        if got is None:
+            continue
+        ids, lay, src = got
+        j = np.flatnonzero((ids == tid) & (src == Source.DETECTED))
+        ok = np.isfinite(gt.tlwh[f]).all(axis=1)
+        if not len(j) or not ok.any():
+            continue
+        iou = bx.iou_matrix(bx.layout_to_xyxy(lay[j[:1]]), bx.tlwh_to_xyxy(gt.tlwh[f][ok]))[0]
+        if iou.max() >= MATCH_IOU:
+            votes[int(np.flatnonzero(ok)[int(np.argmax(iou))]) + 1] += 1
+    return votes.most_common(1)[0][0] if votes else None
+
+
+def relink_events(scene: Any, by_frame: dict, events: list[tuple]) -> list[dict[str, Any]]:  # noqa: ANN401
+    """Each ghost re-link (`GhostRelinker.events`) scored against the simulator: the person
+    of the old id's detected boxes in the 2 s before its ghost's exit against the person of
+    its boxes in the 2 s from the re-link on (the online results `by_frame`); "right" when
+    both are known and equal, "wrong" when both are known and differ, else "unknown"."""
+    t = scene.world.frame_times()
+    rate = scene.world.frame_rate
+    n, k = len(t), int(round(2.0 * rate))
+    out = []
+    for ev in events:
+        t_ev, new, old, d, sigma, age = ev[:6]
+        f = int(np.searchsorted(t, t_ev - 1e-6))
+        f_exit = int(np.searchsorted(t, t_ev - age - 1e-6))
+        before = _person_of(scene, by_frame, old, range(max(0, f_exit - k), f_exit + 1))
+        after = _person_of(scene, by_frame, old, range(f, min(n, f + k)))
+        verdict = "unknown" if before is None or after is None else (
+            "right" if before == after else "wrong"
+        )  # fmt: skip
+        out.append({"t": round(float(t_ev), 2), "young": int(new), "old": int(old),
+                    "distance_m": d, "sigma_m": sigma, "age_s": age, "person_before": before,
+                    "person_after": after, "verdict": verdict})  # fmt: skip
+    return out
+
+
 def bearing_error(
     scene: Any,  # noqa: ANN401
     pipe: Any,  # noqa: ANN401
@@ -343,6 +406,9 @@ def run_scene(work: Path, preset: str, seed: int, frames: int) -> dict[str, Any]
                    "offline": score_run(scene, _boxes_by_frame(tracks), cam)}  # fmt: skip
             row["_evaluation"] = ev["_evaluation"]
             row["seconds"], row["frames"] = secs, pipe.frame
+            rl = getattr(pipe, "_relinker", None)
+            if rl is not None:
+                row["relinks"] = relink_events(scene, _results_by_frame(results), rl.events)
             hm = pipe.heading_ms
             row["heading_ms_per_frame"] = float(np.mean(hm)) if hm else None
             if over["heading_bearing"]:
@@ -434,6 +500,10 @@ def summarise(scenes: list[dict[str, Any]]) -> dict[str, Any]:
             "bearing_err_final_tracks_deg": {"n": len(bfin), "median": _q(bfin, 0.5),
                                              "p90": _q(bfin, 0.9)} if bfin else None,
         }  # fmt: skip
+        if any("relinks" in r for r in rows):
+            verdicts = [e["verdict"] for r in rows for e in r.get("relinks", [])]
+            summ[name]["ghost_relinks"] = {v: verdicts.count(v)
+                                           for v in ("right", "wrong", "unknown")}  # fmt: skip
     summ["heading_changed"] = changed_frames(scenes, ROWS[1][0], ROWS[2][0])
     return summ
 
@@ -551,6 +621,12 @@ def markdown(summ: dict[str, Any], scenes: list[dict[str, Any]], command: str) -
         lines.append(f"| {n} | " + " | ".join(_f(c[k]) for k in COMPARE_COLUMNS)
                      + f" | {_f(summ[n]['ms_per_frame'], 2)} | "
                      f"{_f(summ[n]['heading_ms_per_frame'], 2)} |")  # fmt: skip
+    for n in names:
+        g = summ[n].get("ghost_relinks")
+        if g is not None:
+            lines += ["", f"{n!r}: the ghosts re-linked {sum(g.values())} young tracks: "
+                      f"{g['right']} to the same person, {g['wrong']} to another "
+                      f"({g['unknown']} unknown: a side without a matched detected box)."]  # fmt: skip
     ch = summ.get("heading_changed")
     if ch:
         lines += [
@@ -644,14 +720,19 @@ def main(argv: list[str] | None = None) -> int:
                     help="test seeds (>= 2000000), e.g. 2000000-2000002 or 2000000,2000005")  # fmt: skip
     ap.add_argument("--presets", default=",".join(PRESETS), help="campus and/or crowd")
     ap.add_argument("--frames", type=int, default=900, help="frames per scene (10 Hz)")
+    ap.add_argument("--tune", action="store_true",
+                    help="allow val seeds (1000000-1999999): the split the relink thresholds "
+                         "were picked on; report test seeds only")  # fmt: skip
     args = ap.parse_args(argv)
     presets = [p for p in args.presets.split(",") if p]
     bad = sorted(set(presets) - set(PRESETS))
     if bad or not presets:
         ap.error(f"--presets: expected some of {list(PRESETS)} (still cameras), got {bad}")
     seeds = parse_seeds(args.seeds)
-    if not seeds or min(seeds) < 2_000_000:
-        ap.error(f"--seeds must be test seeds >= 2000000, got {args.seeds}")
+    lowest = 1_000_000 if args.tune else 2_000_000
+    if not seeds or min(seeds) < lowest:
+        ap.error(f"--seeds must be {'val or test' if args.tune else 'test'} seeds >= {lowest}, "
+                 f"got {args.seeds}")  # fmt: skip
     if args.frames < 100:
         ap.error(f"--frames must be at least 100, got {args.frames}")
     work = args.work or args.out / "scenes"
