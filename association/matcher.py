@@ -382,6 +382,10 @@ class PhoneMatcher:
         """Accumulated log-likelihood-ratio evidence of one pair (0 where none)."""
         return self._evidence.get(int(track_id), {}).get(str(phone_id), 0.0)
 
+    def evidence_of(self, track_id: int) -> dict[str, float]:
+        """Every phone's accumulated evidence for one track ({} where none)."""
+        return dict(self._evidence.get(int(track_id), {}))
+
     def last_owner(self, phone_id: str) -> int | None:
         """The track id the phone was last matched to, or None."""
         return self._owner_of_phone.get(str(phone_id))

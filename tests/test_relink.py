@@ -99,7 +99,7 @@ def test_match_takes_the_one_young_track_in_the_gate() -> None:
 @pytest.mark.parametrize(
     "why",
     ["far", "born_before_exit", "other_phone", "not_candidate", "wrong_way", "unknown_way",
-     "not_at_edge", "range", "ambiguous", "rival"],
+     "not_at_edge", "range", "ambiguous", "rival", "phone_margin"],
 )  # fmt: skip
 def test_match_refuses(why: str) -> None:
     rl = _walking_ghost(bearing=-90.0, t_end=6.0)
@@ -108,7 +108,7 @@ def test_match_refuses(why: str) -> None:
     ids, first_t, phones, cands = np.array([12]), np.array([5.5]), [""], {7}
     lay = _young_at(rl, x, z)
     heading = np.array([-80.0])
-    edge, rz, others = None, None, None
+    edge, rz, others, margin = None, None, None, {"p1": np.array([5.0])}
     if why == "far":
         lay = _young_at(rl, x - 6.0, z)
     elif why == "born_before_exit":
@@ -132,7 +132,11 @@ def test_match_refuses(why: str) -> None:
     elif why == "rival":  # a track born after the exit, too old for a re-link, in the gate
         others = (np.array([12, 30]), np.array([5.5, 3.0]),
                   np.concatenate([lay, _young_at(rl, x + 0.5, z)]))  # fmt: skip
-    out = rl.match(ids, first_t, lay, phones, cands, edge, rz, heading, others)
+    elif why == "phone_margin":  # the phone does not favour the young track yet
+        margin = {"p1": np.array([rl.config.min_margin - 0.5])}
+    if why == "ambiguous":
+        margin = {"p1": np.array([5.0, 5.0])}
+    out = rl.match(ids, first_t, lay, phones, cands, edge, rz, heading, others, margin)
     assert out == {}
     assert 7 in rl.ghosts  # kept for a later frame
 

@@ -194,9 +194,9 @@ class PipelineConfig:
             bearing, at the speed the person walked at while seen), and give a track born
             at the edge near exactly one such ghost, walking the phone's way, the id its
             person left with, at once (`Tracker.relink`; the frames not emitted yet are
-            renamed too). Off by default: on the held-out simulated scenes 5 of its 12
-            re-links joined the same person and 7 a stranger who came in where the owner
-            was expected (docs/heading.md, "Back in view"). Off, young tracks wait for the
+            renamed too). Off by default: on held-out simulated scenes 4 of its 8 re-links
+            (known either side) joined the same person and 4 a stranger who came in where the
+            owner was expected (docs/heading.md, "Back in view"). Off, young tracks wait for the
             matcher's phone evidence (seconds), and the first boxes of a returning person
             carry a new id online.
         relink: the ghosts' gates and lifetimes (`trackfuse.relink.RelinkConfig`).
@@ -943,8 +943,19 @@ class Pipeline:
             snap = self.tracker.snapshot()
             seen = (snap.status == TrackStatus.TRACKED) & (snap.states == State.OBSERVED)
             others = (snap.ids[seen], snap.first_t[seen], snap.layouts[seen])
+        margin = None
+        evidence_of = getattr(self.matcher, "evidence_of", None)
+        if callable(evidence_of):
+            evs = [evidence_of(int(tid)) for tid in young.ids.tolist()]
+            margin = {}
+            for g in rl.ghosts.values():
+                margin[g.phone] = np.array([
+                    e.get(g.phone, 0.0) - max([v for p, v in e.items() if p != g.phone],
+                                              default=0.0)
+                    for e in evs
+                ])  # fmt: skip
         mapping = rl.match(young.ids, young.first_t, young.layouts, phones, cands, edge, rz,
-                           heading, others)  # fmt: skip
+                           heading, others, margin)  # fmt: skip
         if not mapping:
             return {}
         self.tracker.relink(mapping, w)

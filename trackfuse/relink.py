@@ -12,11 +12,16 @@ after the ghost's exit and its feet are within `RelinkConfig.gate_sigmas` of exa
 and no other young track is (one assignment over all pairs; an ambiguous ghost waits), the young
 track takes the old id at once (`trackfuse.tracker.Tracker.relink`): the person's first boxes
 back in view already carry the id they left with, instead of waiting the seconds of phone
-evidence the matcher's re-identification needs.
+evidence the matcher's re-identification needs. (Also needed: the direction of walking
+since birth within `max_turn_deg` of the phone's bearing, a compatible FTM range, the phone's
+evidence already leaning to the young track by `min_margin`, and no older post-exit track in
+the ghost's gate; `RelinkConfig`.)
 
 The ghost is the online extension (`PipelineConfig.extend_hidden`) carried on past the end of
 its window, in ground coordinates; the pipeline runs it with the extension and the heading
-calibration (`PipelineConfig.relink_ghosts`). A ghost needs a trusted bearing: where the phone
+calibration when asked (`PipelineConfig.relink_ghosts`, off by default: on held-out simulated
+scenes about half of its joins were a stranger who came back along the owner's path;
+docs/heading.md, "Back in view"). A ghost needs a trusted bearing: where the phone
 has none, it grows as a disk (walking speed x seconds), and it stops relinking after
 `RelinkConfig.max_blind_s` seconds without one.
 """
@@ -69,6 +74,11 @@ class RelinkConfig(Config):
         min_evidence: a track leaves a ghost only if the matcher's evidence for it and its
             phone (`PhoneMatcher.evidence`) is at least this when it is lost: a phone put
             on the wrong person leaves a ghost that re-links strangers.
+        min_margin: the young track's evidence for the ghost's phone must lead its evidence
+            for every other phone by this much (the matcher's log-likelihood-ratio units;
+            its `hysteresis` is 1): the phone must already favour the returning track,
+            however weakly, within the re-link window. Higher waits for more evidence (fewer
+            re-links within the lag, fewer strangers).
         min_track_s: seconds a young track must have been seen over (its first to its
             latest box) before its direction counts; before that it waits.
         sigma0_m: the ghost's position std at the exit, metres (the feet of a box at the image
@@ -94,6 +104,7 @@ class RelinkConfig(Config):
     max_turn_deg: float = bounded(45.0, 0.0, 180.0)
     rivals: bool = True
     min_evidence: float = bounded(20.0, -1e9, 1e9)
+    min_margin: float = bounded(2.0, -1e9, 1e9)
     min_track_s: float = bounded(0.5, 0.0, 60.0)
     sigma0_m: float = bounded(0.5, 0.0, 100.0)
     speed_err_frac: float = bounded(0.15, 0.0, 10.0)
@@ -277,6 +288,7 @@ class GhostRelinker:
         range_z: dict[str, F64] | None = None,
         young_heading_deg: F64 | None = None,
         others: tuple[NDArray[np.int64], F64, F64] | None = None,
+        phone_margin: dict[str, F64] | None = None,
     ) -> dict[int, int]:
         """Which young tracks are ghosts coming back: {young id: ghost's track id}.
 
@@ -299,6 +311,9 @@ class GhostRelinker:
                 one born after a ghost's exit, not among the young ones, and inside that
                 ghost's gate makes the ghost ambiguous (it may be the person, come back
                 earlier): it waits. None: no such test.
+            phone_margin: per ghost phone, (N,) each young track's matcher evidence for that
+                phone minus its best evidence for any other phone (`PhoneMatcher.evidence_of`);
+                a pair below `RelinkConfig.min_margin` waits. None: no such test.
         Returns:
             the pairs (one assignment; a ghost with two young tracks in its gate, or a young
             track in two ghosts' gates, waits).
@@ -351,6 +366,12 @@ class GhostRelinker:
                 with np.errstate(invalid="ignore"):
                     rival = ((od <= gate[None]) & after).any(axis=0)
         inside &= ~rival[None]
+        if phone_margin is not None:
+            for b, g in enumerate(ghosts):
+                mg = phone_margin.get(g.phone)
+                if mg is not None:
+                    with np.errstate(invalid="ignore"):
+                        inside[:, b] &= np.asarray(mg, np.float64) >= cfg.min_margin
         cost = np.where(inside, d / np.maximum(sig, 1e-6)[None], np.nan)
         matches, _, _ = linear_assignment(cost)
         out: dict[int, int] = {}
