@@ -189,17 +189,12 @@ def test_tracker_relink_renames_a_young_track_and_checks_its_arguments() -> None
 
 
 # -- the pipeline -----------------------------------------------------------------------------
-def test_a_person_back_in_view_takes_their_old_id_online(tmp_path) -> None:
-    """A simulated random-north campus scene (a tune-split seed) where phone owners walk out
-    of the image and come back: the ghosts re-link the right person (checked against the
-    simulator's identities), and at least as many returning people carry their old id in
-    the per-frame results as without them."""
+@pytest.fixture(scope="module")
+def returning_scene(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
+    """(scene, folder): a simulated random-north campus scene (a tune-split seed, 45 s) where
+    phone owners walk out of the image and come back."""
     import dataclasses
-    import warnings
 
-    from trackfuse.experiments import outofview as ov
-    from trackfuse.io.datasets import Sequence
-    from trackfuse.run import build_pipeline, heading_camera
     from trackfuse.sim.corpus import north_offset_deg
     from trackfuse.sim.scene import SimConfig, simulate_scene, write_scene
 
@@ -209,10 +204,26 @@ def test_a_person_back_in_view_takes_their_old_id_online(tmp_path) -> None:
         base, sensors=dataclasses.replace(base.sensors, north_offset_deg=north_offset_deg(seed))
     )
     scene = simulate_scene("campus", seed, 450, render=False, config=cfg)
-    write_scene(scene, tmp_path / "s", video=False)
+    folder = tmp_path_factory.mktemp("relink") / "s"
+    write_scene(scene, folder, video=False)
+    return scene, folder
+
+
+def test_a_person_back_in_view_takes_their_old_id_online(returning_scene) -> None:
+    """A simulated random-north campus scene (a tune-split seed) where phone owners walk out
+    of the image and come back: the ghosts re-link the right person (checked against the
+    simulator's identities), and at least as many returning people carry their old id in
+    the per-frame results as without them."""
+    import warnings
+
+    from trackfuse.experiments import outofview as ov
+    from trackfuse.io.datasets import Sequence
+    from trackfuse.run import build_pipeline, heading_camera
+
+    scene, folder = returning_scene
     relinked = {}
     for on in (True, False):
-        seq = Sequence.open(tmp_path / "s")
+        seq = Sequence.open(folder)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -225,13 +236,33 @@ def test_a_person_back_in_view_takes_their_old_id_online(tmp_path) -> None:
             seq.close()
         relinked[on] = sum(bool(s.get("relinked")) for s in spells["spells"])
         assert (pipe._relinker is not None) == on
+        assert bool(pipe.ghost_relinks) == on
         if on:
+            assert {"t", "young", "old", "distance_m"} <= set(pipe.ghost_relinks[0])
             assert pipe._relinker.events  # (time, young id, old id, metres, sigma, age)
             assert all(ev[2] < ev[1] for ev in pipe._relinker.events)  # an older id
             verdicts = [e["verdict"] for e in ov.relink_events(scene, by_frame,
                                                                pipe._relinker.events)]  # fmt: skip
             assert verdicts and set(verdicts) == {"right"}
     assert relinked[True] >= max(1, relinked[False])
+
+
+def test_track_sequence_writes_the_relinks(returning_scene, tmp_path) -> None:
+    """`track_sequence(relink_ghosts=True)` (`trackfuse track --relink-ghosts`) writes
+    relinks.json beside tracks.txt: `Pipeline.ghost_relinks`, each an old id in tracks.txt."""
+    import json
+
+    from trackfuse.run import track_sequence
+
+    _, folder = returning_scene
+    track_sequence(folder, tmp_path / "on", detector="file", infill="pdr", calibrate="off",
+                   progress=False, relink_ghosts=True)  # fmt: skip
+    doc = json.loads((tmp_path / "on" / "relinks.json").read_text())
+    ids = {int(line.split(",")[1]) for line in (tmp_path / "on" / "tracks.txt").read_text().split()}
+    assert doc["relinks"] and all(r["old"] in ids and r["young"] not in ids for r in doc["relinks"])
+    track_sequence(folder, tmp_path / "off", detector="file", infill="pdr", calibrate="off",
+                   progress=False)  # fmt: skip
+    assert not (tmp_path / "off" / "relinks.json").exists()
 
 
 class _ReidAtOnce:

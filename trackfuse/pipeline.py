@@ -882,6 +882,17 @@ class Pipeline:
                                          max_std_deg=cfg.heading_max_std_deg)  # fmt: skip
 
     @property
+    def ghost_relinks(self) -> list[dict[str, float | int]]:
+        """Every re-link the phone ghosts made (`PipelineConfig.relink_ghosts`; empty when
+        off): time (s), young and old track id, the young track's distance from the ghost
+        (m), the ghost's std (m) and age (s, since the old track's last box), and the
+        matcher's evidence for the old track's phone when it was lost."""
+        if self._relinker is None:
+            return []
+        keys = ("t", "young", "old", "distance_m", "sigma_m", "age_s", "evidence")
+        return [dict(zip(keys, ev)) for ev in self._relinker.events]
+
+    @property
     def heading_ms(self) -> list[float]:
         """Milliseconds of each frame's heading update (empty without the estimator)."""
         return [] if self._heading is None else list(self._heading.ms)

@@ -614,8 +614,9 @@ def track_sequence(
     relink_ghosts: bool = False,
 ) -> TrackRun:
     """Track one input; write out_dir/tracks.txt, tracks.csv, heading.json (with phone logs,
-    `write_heading`) (+ annotated.mp4, and calibration.json when the camera was
-    self-calibrated).
+    `write_heading`) (+ annotated.mp4, calibration.json when the camera was self-calibrated,
+    and relinks.json with `relink_ghosts` when the ghosts re-linked anyone:
+    `Pipeline.ghost_relinks`).
 
     Args: as `build_pipeline`; `source` is a video file, an image folder, a sequence folder
     (`trackfuse.io.media.open_input`, with `fps`, `phone_logs` (a folder) or `imu` / `wifi`,
@@ -676,6 +677,11 @@ def track_sequence(
         out = Path(out_dir)
         txt, csv = write_tracks(out, tracks, seq.info.image_size)
         write_heading(out, tracks, seq)
+        if relink_ghosts and pipe.ghost_relinks:
+            import json
+
+            atomic_write_text(out / "relinks.json",
+                              json.dumps({"relinks": pipe.ghost_relinks}, indent=1) + "\n")  # fmt: skip
         cal_path = None
         if pipe.calibration is not None:
             import json
