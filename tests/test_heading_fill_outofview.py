@@ -30,8 +30,12 @@ def test_experiment_writes_its_report(tmp_path: Path) -> None:
     assert (out / "outofview.png").stat().st_size > 1000
 
 
-def test_experiment_refuses_train_seeds_and_moving_cameras(tmp_path: Path) -> None:
+def test_experiment_refuses_bad_arguments(tmp_path: Path) -> None:
     with pytest.raises(SystemExit):
         ov.main(["--out", str(tmp_path), "--seeds", "5"])
     with pytest.raises(SystemExit):
         ov.main(["--out", str(tmp_path), "--presets", "street"])
+    with pytest.raises(SystemExit):
+        ov.main(["--out", str(tmp_path), "--lag-frames", "-1"])
+    with pytest.raises(SystemExit):  # val seeds only with --tune
+        ov.main(["--out", str(tmp_path), "--seeds", "1000000"])

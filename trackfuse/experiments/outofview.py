@@ -374,8 +374,11 @@ def run_collect(pipe: Any, seq: Any) -> tuple[list[Any], list[Any]]:  # noqa: AN
     return [r for r in results if r.final and r.frame > 0], pipe.finish()
 
 
-def run_scene(work: Path, preset: str, seed: int, frames: int) -> dict[str, Any]:
-    """Simulate one random-north scene (cached under `work`) and run and score every row."""
+def run_scene(
+    work: Path, preset: str, seed: int, frames: int, lag_frames: int = 10
+) -> dict[str, Any]:
+    """Simulate one random-north scene (cached under `work`) and run and score every row
+    (`lag_frames`: `PipelineConfig.lag_frames`, how late the per-frame results are final)."""
     from trackfuse.compare import evaluate_tracks
     from trackfuse.heading import calibrate_tracks
     from trackfuse.io.datasets import Sequence
@@ -396,6 +399,7 @@ def run_scene(work: Path, preset: str, seed: int, frames: int) -> dict[str, Any]
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 pipe = build_pipeline(seq, detector="file", infill="pdr", calibrate="off",
+                                      lag_frames=lag_frames,
                                       **over)  # fmt: skip
                 t0 = time.perf_counter()
                 results, tracks = run_collect(pipe, seq)
@@ -720,6 +724,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="test seeds (>= 2000000), e.g. 2000000-2000002 or 2000000,2000005")  # fmt: skip
     ap.add_argument("--presets", default=",".join(PRESETS), help="campus and/or crowd")
     ap.add_argument("--frames", type=int, default=900, help="frames per scene (10 Hz)")
+    ap.add_argument("--lag-frames", type=int, default=10,
+                    help="frames each per-frame result waits before it is final (10 Hz frames; "
+                         "a re-identification within the lag renames the frames still waiting)")  # fmt: skip
     ap.add_argument("--tune", action="store_true",
                     help="allow val seeds (1000000-1999999): the split the relink thresholds "
                          "were picked on; report test seeds only")  # fmt: skip
@@ -733,6 +740,8 @@ def main(argv: list[str] | None = None) -> int:
     if not seeds or min(seeds) < lowest:
         ap.error(f"--seeds must be {'val or test' if args.tune else 'test'} seeds >= {lowest}, "
                  f"got {args.seeds}")  # fmt: skip
+    if args.lag_frames < 0:
+        ap.error(f"--lag-frames must be at least 0, got {args.lag_frames}")
     if args.frames < 100:
         ap.error(f"--frames must be at least 100, got {args.frames}")
     work = args.work or args.out / "scenes"
@@ -741,7 +750,7 @@ def main(argv: list[str] | None = None) -> int:
     for preset in presets:
         for seed in seeds:
             t0 = time.perf_counter()
-            scenes.append(run_scene(work, preset, seed, args.frames))
+            scenes.append(run_scene(work, preset, seed, args.frames, args.lag_frames))
             print(f"{preset} {seed}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     summ = summarise(scenes)
     command = "python -m trackfuse.experiments.outofview " + " ".join(
