@@ -99,7 +99,7 @@ def test_match_takes_the_one_young_track_in_the_gate() -> None:
 @pytest.mark.parametrize(
     "why",
     ["far", "born_before_exit", "other_phone", "not_candidate", "wrong_way", "unknown_way",
-     "not_at_edge", "range", "ambiguous", "rival", "phone_margin"],
+     "not_at_edge", "range", "ambiguous", "rival", "phone_margin", "pace"],
 )  # fmt: skip
 def test_match_refuses(why: str) -> None:
     rl = _walking_ghost(bearing=-90.0, t_end=6.0)
@@ -109,6 +109,7 @@ def test_match_refuses(why: str) -> None:
     lay = _young_at(rl, x, z)
     heading = np.array([-80.0])
     edge, rz, others, margin = None, None, None, {"p1": np.array([5.0])}
+    speed = np.array([g.speed])
     if why == "far":
         lay = _young_at(rl, x - 6.0, z)
     elif why == "born_before_exit":
@@ -134,9 +135,12 @@ def test_match_refuses(why: str) -> None:
                   np.concatenate([lay, _young_at(rl, x + 0.5, z)]))  # fmt: skip
     elif why == "phone_margin":  # the phone does not favour the young track yet
         margin = {"p1": np.array([rl.config.min_margin - 0.5])}
+    elif why == "pace":  # a stranger on the same path, at another speed
+        speed = np.array([g.speed + 2 * rl.config.max_speed_diff_mps])
     if why == "ambiguous":
         margin = {"p1": np.array([5.0, 5.0])}
-    out = rl.match(ids, first_t, lay, phones, cands, edge, rz, heading, others, margin)
+        speed = np.array([g.speed, g.speed])
+    out = rl.match(ids, first_t, lay, phones, cands, edge, rz, heading, others, margin, speed)
     assert out == {}
     assert 7 in rl.ghosts  # kept for a later frame
 

@@ -194,9 +194,9 @@ class PipelineConfig:
             bearing, at the speed the person walked at while seen), and give a track born
             at the edge near exactly one such ghost, walking the phone's way, the id its
             person left with, at once (`Tracker.relink`; the frames not emitted yet are
-            renamed too). Off by default: on held-out simulated scenes 4 of its 8 re-links
-            (known either side) joined the same person and 4 a stranger who came in where the
-            owner was expected (docs/heading.md, "Back in view"). Off, young tracks wait for the
+            renamed too). Off by default: on unseen simulated scenes a quarter to a half of
+            its re-links joined a stranger who came in where the owner was expected
+            (docs/heading.md, "Back in view"). Off, young tracks wait for the
             matcher's phone evidence (seconds), and the first boxes of a returning person
             carry a new id online.
         relink: the ghosts' gates and lifetimes (`trackfuse.relink.RelinkConfig`).
@@ -947,6 +947,7 @@ class Pipeline:
         with np.errstate(invalid="ignore", divide="ignore"):
             walks = (span >= rl.config.min_track_s) & (np.hypot(dx, dz) / span >= 0.3)
             heading = np.where(walks, np.degrees(np.arctan2(dx, dz)), np.nan)
+            speed = np.where(span >= rl.config.min_track_s, np.hypot(dx, dz) / span, np.nan)
         others = None
         if rl.config.rivals:
             from trackfuse.tracker import TrackStatus
@@ -966,7 +967,7 @@ class Pipeline:
                     for e in evs
                 ])  # fmt: skip
         mapping = rl.match(young.ids, young.first_t, young.layouts, phones, cands, edge, rz,
-                           heading, others, margin)  # fmt: skip
+                           heading, others, margin, speed)  # fmt: skip
         if not mapping:
             return {}
         self.tracker.relink(mapping, w)

@@ -13,14 +13,15 @@ and no other young track is (one assignment over all pairs; an ambiguous ghost w
 track takes the old id at once (`trackfuse.tracker.Tracker.relink`): the person's first boxes
 back in view already carry the id they left with, instead of waiting the seconds of phone
 evidence the matcher's re-identification needs. (Also needed: the direction of walking
-since birth within `max_turn_deg` of the phone's bearing, a compatible FTM range, the phone's
+since birth within `max_turn_deg` of the phone's bearing, its pace within
+`max_speed_diff_mps` of the ghost's, a compatible FTM range, the phone's
 evidence already leaning to the young track by `min_margin`, and no older post-exit track in
 the ghost's gate; `RelinkConfig`.)
 
 The ghost is the online extension (`PipelineConfig.extend_hidden`) carried on past the end of
 its window, in ground coordinates; the pipeline runs it with the extension and the heading
-calibration when asked (`PipelineConfig.relink_ghosts`, off by default: on held-out simulated
-scenes about half of its joins were a stranger who came back along the owner's path;
+calibration when asked (`PipelineConfig.relink_ghosts`, off by default: on unseen simulated
+scenes a quarter to a half of its joins were a stranger who came back along the owner's path;
 docs/heading.md, "Back in view"). A ghost needs a trusted bearing: where the phone
 has none, it grows as a disk (walking speed x seconds), and it stops relinking after
 `RelinkConfig.max_blind_s` seconds without one.
@@ -79,6 +80,10 @@ class RelinkConfig(Config):
             its `hysteresis` is 1): the phone must already favour the returning track,
             however weakly, within the re-link window. Higher waits for more evidence (fewer
             re-links within the lag, fewer strangers).
+        max_speed_diff_mps: the young track walks at the speed its ghost's person walked at
+            before leaving, within this (m/s): people keep their own pace, strangers on the
+            same path mostly do not. Wider admits more strangers; narrower loses returns
+            whose first second's speed is noisy.
         min_track_s: seconds a young track must have been seen over (its first to its
             latest box) before its direction counts; before that it waits.
         sigma0_m: the ghost's position std at the exit, metres (the feet of a box at the image
@@ -105,6 +110,7 @@ class RelinkConfig(Config):
     rivals: bool = True
     min_evidence: float = bounded(20.0, -1e9, 1e9)
     min_margin: float = bounded(2.0, -1e9, 1e9)
+    max_speed_diff_mps: float = bounded(0.3, 0.0, 100.0)
     min_track_s: float = bounded(0.5, 0.0, 60.0)
     sigma0_m: float = bounded(0.5, 0.0, 100.0)
     speed_err_frac: float = bounded(0.15, 0.0, 10.0)
@@ -289,6 +295,7 @@ class GhostRelinker:
         young_heading_deg: F64 | None = None,
         others: tuple[NDArray[np.int64], F64, F64] | None = None,
         phone_margin: dict[str, F64] | None = None,
+        young_speed_mps: F64 | None = None,
     ) -> dict[int, int]:
         """Which young tracks are ghosts coming back: {young id: ghost's track id}.
 
@@ -314,6 +321,9 @@ class GhostRelinker:
             phone_margin: per ghost phone, (N,) each young track's matcher evidence for that
                 phone minus its best evidence for any other phone (`PhoneMatcher.evidence_of`);
                 a pair below `RelinkConfig.min_margin` waits. None: no such test.
+            young_speed_mps: (N,) each young track's ground speed since its birth (NaN:
+                unknown, no test); a pair whose speed differs from the ghost's walking speed
+                by more than `RelinkConfig.max_speed_diff_mps` is out. None: no such test.
         Returns:
             the pairs (one assignment; a ghost with two young tracks in its gate, or a young
             track in two ghosts' gates, waits).
@@ -372,6 +382,11 @@ class GhostRelinker:
                 if mg is not None:
                     with np.errstate(invalid="ignore"):
                         inside[:, b] &= np.asarray(mg, np.float64) >= cfg.min_margin
+        if young_speed_mps is not None:
+            ys = np.asarray(young_speed_mps, np.float64)[:, None]
+            gs = np.array([g.speed for g in ghosts])[None]
+            with np.errstate(invalid="ignore"):
+                inside &= ~(np.abs(ys - gs) > cfg.max_speed_diff_mps)
         cost = np.where(inside, d / np.maximum(sig, 1e-6)[None], np.nan)
         matches, _, _ = linear_assignment(cost)
         out: dict[int, int] = {}

@@ -176,8 +176,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=False,
         help="keep dead-reckoning a phone owner who walked out of the image along the phone's "
         "calibrated heading, and give the track born where they come back their old id at "
-        "once (off by default: on held-out simulated scenes about half of these re-links "
-        "joined a stranger who came in where the owner was expected; needs --heading-bearing)",
+        "once (off by default: on unseen simulated scenes a quarter to a half of these "
+        "re-links joined a stranger who came in where the owner was expected; needs "
+        "--heading-bearing)",
     )
     p.add_argument(
         "--max-gap-s",
