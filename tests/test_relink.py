@@ -247,6 +247,13 @@ def test_a_person_back_in_view_takes_their_old_id_online(returning_scene) -> Non
             assert all(ev[2] < ev[1] for ev in pipe._relinker.events)  # an older id
             verdicts = [e["verdict"] for e in ov.relink_events(scene, by_frame,
                                                                pipe._relinker.events)]  # fmt: skip
+            from trackfuse.types import State
+
+            assert all(len(set(r.ids.tolist())) == len(r.ids) for r in results)  # one row per id
+            for ev in pipe.ghost_relinks:  # the re-link frame shows the person, detected
+                r = next(r for r in results if abs(r.t - ev["t"]) < 1e-6)
+                j = r.ids.tolist().index(ev["old"])
+                assert r.states[j] == State.OBSERVED
             assert verdicts and set(verdicts) == {"right"}
     assert relinked[True] >= max(1, relinked[False])
 
@@ -269,8 +276,12 @@ def test_track_sequence_writes_the_relinks(returning_scene, tmp_path) -> None:
     assert not (tmp_path / "off" / "relinks.json").exists()
 
 
-class _ReidAtOnce:
-    """An identity hook that gives every young track the oldest candidate's id at once."""
+class _ReidLater:
+    """An identity hook that gives a young track the oldest candidate's id after `wait` calls
+    (as the phone matcher does once the young track's evidence is in)."""
+
+    def __init__(self, wait: int = 5) -> None:
+        self.wait = wait
 
     def on_frame(self, snapshot, phones):  # noqa: ANN001, ANN201
         return None
@@ -279,17 +290,19 @@ class _ReidAtOnce:
         ok = candidates.last_t < new_tracks.first_t[0]
         if not len(new_tracks) or not ok.any():
             return {}
+        self.wait -= 1
+        if self.wait > 0:
+            return {}
         return {int(new_tracks.ids[0]): int(candidates.ids[np.flatnonzero(ok)[0]])}
 
 
-def test_a_hook_reidentification_renames_the_frames_not_emitted_yet() -> None:
-    """The matcher's (any hook's) re-identification of a young track within the lag renames
-    its rows in the frames the pipeline has not emitted: the person's first boxes back carry
-    the old id in the per-frame results."""
+def _run_returning_person(adopt: bool) -> tuple[set[int], set[int], list]:
     from trackfuse.pipeline import Pipeline, PipelineConfig
 
     tr = Tracker(TrackerConfig(track_buffer_s=0.3), frame_rate=10.0, image_size=SIZE)
-    pipe = Pipeline(None, tr, _ReidAtOnce(), None, config=PipelineConfig(lag_frames=10))
+    pipe = Pipeline(None, tr, _ReidLater(5), None, config=PipelineConfig(lag_frames=10))
+    if not adopt:
+        pipe._adopt = lambda new, old: None  # type: ignore[method-assign]
     results = []
     for k in range(10):
         results.append(pipe.step(_det(100.0 + 5 * k), None, 0.1 * k))
@@ -301,4 +314,15 @@ def test_a_hook_reidentification_renames_the_frames_not_emitted_yet() -> None:
     final = [r for r in results if r.final and r.frame > 0]
     first_ids = {int(i) for r in final if r.frame <= 10 for i in r.ids}
     back_ids = {int(i) for r in final if r.frame > 25 for i in r.ids}
+    return first_ids, back_ids, final
+
+
+def test_a_hook_reidentification_renames_the_frames_not_emitted_yet() -> None:
+    """The matcher's (any hook's) re-identification of a young track within the lag renames
+    its rows in the frames the pipeline has not emitted: the person's first boxes back carry
+    the old id in the per-frame results (without the renaming, the young id would show)."""
+    first_ids, back_ids, final = _run_returning_person(adopt=True)
     assert len(first_ids) == 1 and back_ids == first_ids
+    assert all(len(set(r.ids.tolist())) == len(r.ids) for r in final)  # one row per id
+    first_ids, back_ids, _ = _run_returning_person(adopt=False)
+    assert back_ids != first_ids  # the young id was live for the frames the hook waited

@@ -661,12 +661,23 @@ class Pipeline:
         self.frame = k
         tk = float(ft.t)
         ids = ft.ids
+        phone_ids = ft.phone_ids
+        rows = range(len(ft))
         for new, old in self.tracker.relinked_now.items():  # the identity hook's, this frame
             self._adopt(new, old)
         if self._relinker is not None:
-            relinked = self._relink_ghosts(phone_readings)
+            relinked = self._relink_ghosts(phone_readings, tk)
             if relinked:
+                # ft was built before the re-link: the old track's own (hidden) row leaves,
+                # the young track's row takes the old id and the phone the tracker gave it
+                gone = set(relinked.values())
+                rows = [i for i in rows if int(ft.ids[i]) not in gone]
                 ids = np.array([relinked.get(int(i), int(i)) for i in ft.ids.tolist()], np.int64)
+                snap = self.tracker.snapshot()
+                phone_now = dict(zip(snap.ids.tolist(), snap.phone_ids.tolist()))
+                phone_ids = np.array([phone_now.get(int(i), p) if int(i) in gone else p
+                                      for i, p in zip(ids.tolist(), ft.phone_ids.tolist())],
+                                     dtype=object)  # fmt: skip
         if self._keep:
             self._times.append(tk)
             if self.config.stitch_by_phone or self.config.offline_phones:
@@ -677,7 +688,7 @@ class Pipeline:
         windows: list[tuple[str, int, Any]] = []  # (kind, track id, payload)
         seen_now: set[int] = set()
         matched_seen: list[_History] = []  # detected this frame with a phone label
-        for i in range(len(ft)):
+        for i in rows:
             tid = int(ids[i])
             seen_now.add(tid)
             h = self._hist.get(tid)
@@ -686,7 +697,7 @@ class Pipeline:
             st = int(ft.states[i])
             lay = ft.layouts[i].copy()
             obs = st == State.OBSERVED
-            h.phone = str(ft.phone_ids[i] or "")
+            h.phone = str(phone_ids[i] or "")
             self._push(h, k, tk, lay, obs)
             if obs:
                 if h.phone and detect:
@@ -890,7 +901,11 @@ class Pipeline:
         if self._relinker is None:
             return []
         keys = ("t", "young", "old", "distance_m", "sigma_m", "age_s", "evidence")
-        return [dict(zip(keys, ev)) for ev in self._relinker.events]
+        return [
+            {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+             for k, v in zip(keys, ev)}
+            for ev in self._relinker.events
+        ]  # fmt: skip
 
     @property
     def heading_ms(self) -> list[float]:
@@ -914,13 +929,14 @@ class Pipeline:
 
     # -- helpers --------------------------------------------------------------------------
     # -- ghosts (trackfuse.relink) ------------------------------------------------------------
-    def _relink_ghosts(self, pf: PhoneFrame | None) -> dict[int, int]:
+    def _relink_ghosts(self, pf: PhoneFrame | None, t: float) -> dict[int, int]:
         """Young tracks near exactly one ghost take its id (`Tracker.relink`, the matcher's
         `rename`, and this pipeline's history and unemitted frames): {young id: old id}."""
         rl = self._relinker
         assert rl is not None
         if not rl.ghosts:
             return {}
+        self._advance_ghosts(t, pf)  # to this frame's time, before comparing positions
         w = rl.config.window_s
         young = self.tracker.young_tracks(w)
         if len(young) == 0:
@@ -979,8 +995,11 @@ class Pipeline:
         return mapping
 
     def _adopt(self, new: int, old: int) -> None:
-        """Track `new` became `old`: merge its history into old's, rename its rows in the
-        frames not emitted yet (an observed row replaces old's extension there)."""
+        """Track `new` became `old`: merge its history into old's; in the frames not emitted
+        yet, new's row takes old's place where old has none, or where new's is emitted and
+        either observed or old's is not emitted (an observed row replaces old's extension
+        box, which leaves the whole-run extension too); new's own extension frames join
+        old's."""
         h_new = self._hist.pop(new, None)
         h_old = self._hist.get(old)
         if h_new is not None and h_old is None:
@@ -1002,17 +1021,24 @@ class Pipeline:
             h.last_obs_frame, h.last_obs_t = h_new.last_obs_frame, h_new.last_obs_t
             h.last_score = h_new.last_score
             h.phone = h_new.phone or h_old.phone
+            h.hidden_since_t, h.extending = h_new.hidden_since_t, h_new.extending
             self._hist[old] = h
+        ext = self._extended.setdefault(old, {}) if self._keep else {}
         for rec in self._pending:
             row = rec.rows.pop(new, None)
-            if row is not None:
-                rec.rows[old] = row
-        ext = self._extended.get(old)
-        if ext:  # frames the young track was seen in are no longer extension frames
-            for rec in self._pending:
-                row = rec.rows.get(old)
-                if row is not None and row.source != int(Source.PREDICTED):
+            if row is None:
+                continue
+            mine = rec.rows.get(old)
+            seen = row.state == int(State.OBSERVED)
+            if mine is None or (row.emit and (seen or not mine.emit)):
+                rec.rows[old] = row  # the young track's emitted row wins over old's hidden one
+                if seen:  # a frame the person was seen in is no extension frame
                     ext.pop(rec.frame, None)
+        for f, row in self._extended.pop(new, {}).items():  # the young track's own extension
+            if self._keep:
+                ext.setdefault(f, row)
+        if self._keep and not ext:
+            self._extended.pop(old, None)
 
     def _update_ghosts(self, k: int, t: float, pf: PhoneFrame | None) -> None:
         """Start a ghost for each phone track hidden this frame, end those seen again or whose
@@ -1038,6 +1064,12 @@ class Pipeline:
             owner = held.get(rl.ghosts[tid].phone)
             if owner is not None and owner != tid and owner in seen:
                 rl.end([tid])
+        self._advance_ghosts(t, pf)
+
+    def _advance_ghosts(self, t: float, pf: PhoneFrame | None) -> None:
+        """Walk every ghost to time t along its phone's current trusted bearing."""
+        rl = self._relinker
+        assert rl is not None and self._heading is not None
         if not rl.ghosts:
             return
         cfg = self.config

@@ -729,7 +729,7 @@ def main(argv: list[str] | None = None) -> int:
                          "a re-identification within the lag renames the frames still waiting)")  # fmt: skip
     ap.add_argument("--tune", action="store_true",
                     help="allow val seeds (1000000-1999999): the split the relink thresholds "
-                         "were picked on; report test seeds only")  # fmt: skip
+                         "were picked on (figures to report come from test seeds)")  # fmt: skip
     args = ap.parse_args(argv)
     presets = [p for p in args.presets.split(",") if p]
     bad = sorted(set(presets) - set(PRESETS))
