@@ -1023,7 +1023,7 @@ class Pipeline:
             h.phone = h_new.phone or h_old.phone
             h.hidden_since_t, h.extending = h_new.hidden_since_t, h_new.extending
             self._hist[old] = h
-        ext = self._extended.setdefault(old, {}) if self._keep else {}
+        ext = self._extended.pop(old, {})  # (only ever filled when the pipeline keeps history)
         for rec in self._pending:
             row = rec.rows.pop(new, None)
             if row is None:
@@ -1035,10 +1035,9 @@ class Pipeline:
                 if seen:  # a frame the person was seen in is no extension frame
                     ext.pop(rec.frame, None)
         for f, row in self._extended.pop(new, {}).items():  # the young track's own extension
-            if self._keep:
-                ext.setdefault(f, row)
-        if self._keep and not ext:
-            self._extended.pop(old, None)
+            ext.setdefault(f, row)
+        if ext:
+            self._extended[old] = ext
 
     def _update_ghosts(self, k: int, t: float, pf: PhoneFrame | None) -> None:
         """Start a ghost for each phone track hidden this frame, end those seen again or whose

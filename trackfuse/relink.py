@@ -9,7 +9,7 @@ ground position dead-reckoned from the last box the camera saw (its feet through
 plane, `trackfuse.heading.track_ground`), at the speed they walked at while seen, with a
 position uncertainty that grows with the seconds walked blind. When a young track is born
 after the ghost's exit and its feet are within `RelinkConfig.gate_sigmas` of exactly one ghost,
-and no other young track is (one assignment over all pairs; an ambiguous ghost waits), the young
+and no other young track is in that ghost's gate (an ambiguous ghost waits), the young
 track takes the old id at once (`trackfuse.tracker.Tracker.relink`): the person's first boxes
 back in view already carry the id they left with, instead of waiting the seconds of phone
 evidence the matcher's re-identification needs. (Also needed: the direction of walking
@@ -325,11 +325,9 @@ class GhostRelinker:
                 unknown, no test); a pair whose speed differs from the ghost's walking speed
                 by more than `RelinkConfig.max_speed_diff_mps` is out. None: no such test.
         Returns:
-            the pairs (one assignment; a ghost with two young tracks in its gate, or a young
-            track in two ghosts' gates, waits).
+            the pairs whose young track and ghost have no other candidate (a ghost with two
+            young tracks in its gate, or a young track in two ghosts' gates, waits).
         """
-        from trackfuse.association.assignment import linear_assignment
-
         cfg = self.config
         ghosts = [g for g in self.ghosts.values()
                   if g.track_id in candidates and g.blind_s <= cfg.max_blind_s]  # fmt: skip
@@ -338,7 +336,7 @@ class GhostRelinker:
             return {}
         pos = self.ground(young_layouts)  # (N, 2)
         gp = np.array([g.pos for g in ghosts])  # (G, 2)
-        d = np.hypot(*(pos[:, None, :] - gp[None]).transpose(2, 0, 1))  # (N, G) metres
+        d = np.linalg.norm(pos[:, None, :] - gp[None], axis=-1)  # (N, G) metres
         sig = np.array([g.sigma for g in ghosts])
         gate = np.minimum(cfg.gate_sigmas * sig, cfg.max_gate_m)
         born_after = (
@@ -371,7 +369,7 @@ class GhostRelinker:
             keep = ~np.isin(o_ids, np.asarray(young_ids))
             if keep.any():
                 op = self.ground(o_lay[keep])
-                od = np.hypot(*(op[:, None, :] - gp[None]).transpose(2, 0, 1))  # (M, G)
+                od = np.linalg.norm(op[:, None, :] - gp[None], axis=-1)  # (M, G)
                 after = o_t[keep][:, None] > np.array([g.t0 for g in ghosts])[None]
                 with np.errstate(invalid="ignore"):
                     rival = ((od <= gate[None]) & after).any(axis=0)
@@ -387,12 +385,11 @@ class GhostRelinker:
             gs = np.array([g.speed for g in ghosts])[None]
             with np.errstate(invalid="ignore"):
                 inside &= ~(np.abs(ys - gs) > cfg.max_speed_diff_mps)
-        cost = np.where(inside, d / np.maximum(sig, 1e-6)[None], np.nan)
-        matches, _, _ = linear_assignment(cost)
+        # a pair is taken only where it is the one candidate of its young track and of its
+        # ghost (any other is ambiguous: both wait for the next frame)
+        sole = inside & (inside.sum(axis=1, keepdims=True) == 1) & (inside.sum(axis=0) == 1)
         out: dict[int, int] = {}
-        for a, b in matches.tolist():
-            if inside[:, b].sum() > 1 or inside[a].sum() > 1:
-                continue  # ambiguous: wait for the next frame
+        for a, b in np.argwhere(sole).tolist():
             g = ghosts[b]
             out[int(young_ids[a])] = g.track_id
             self.events.append((g.t, int(young_ids[a]), g.track_id, round(float(d[a, b]), 3),

@@ -446,6 +446,14 @@ class TrackSnapshot:
     def __len__(self) -> int:
         return len(self.ids)
 
+    def select(self, rows: NDArray) -> TrackSnapshot:
+        """The snapshot of the tracks at `rows` (indices or a boolean mask)."""
+        return TrackSnapshot(
+            self.frame, self.t, self.ids[rows], self.status[rows], self.layouts[rows],
+            self.velocities[rows], self.foot_points[rows], self.depth_rate[rows],
+            self.states[rows], self.first_t[rows], self.phone_ids[rows],
+        )  # fmt: skip
+
 
 @dataclass(frozen=True, eq=False)
 class ReidCandidates:
@@ -1114,13 +1122,7 @@ class Tracker:
         cands = self._candidates()
         if len(cands) == 0:
             return
-        new = self.snapshot(out[0][2])
-        sel = np.flatnonzero(young)
-        new_snap = TrackSnapshot(
-            new.frame, new.t, new.ids[sel], new.status[sel], new.layouts[sel],
-            new.velocities[sel], new.foot_points[sel], new.depth_rate[sel], new.states[sel],
-            new.first_t[sel], new.phone_ids[sel],
-        )  # fmt: skip
+        new_snap = self.snapshot(out[0][2]).select(np.flatnonzero(young))
         mapping = hook.reidentify(new_snap, cands)
         if mapping:
             self._apply_reid(dict(mapping), new_snap, cands)
@@ -1128,19 +1130,13 @@ class Tracker:
     def young_tracks(self, window_s: float) -> TrackSnapshot:
         """The confirmed tracks observed this frame that were born at most `window_s` seconds
         ago and not yet re-identified: the young tracks `relink` accepts."""
-        snap = self.snapshot()
         young = (
             (self._status == _TRACKED)
             & ~self._reid_done
             & (self.t - self._first_t <= float(window_s))
             & (self._last_frame == self.frame)
         )
-        sel = np.flatnonzero(young)
-        return TrackSnapshot(
-            snap.frame, snap.t, snap.ids[sel], snap.status[sel], snap.layouts[sel],
-            snap.velocities[sel], snap.foot_points[sel], snap.depth_rate[sel],
-            snap.states[sel], snap.first_t[sel], snap.phone_ids[sel],
-        )  # fmt: skip
+        return self.snapshot().select(np.flatnonzero(young))
 
     def reid_candidates(self) -> ReidCandidates:
         """The older tracks a young track may take the id of now (lost, or removed within
