@@ -98,6 +98,11 @@ class MatcherConfig(Config):
             true ones.
         gate_min_frames: see gate_cost (frames at 10 Hz, scaled to the frame rate like W).
         reid_score: evidence a new track needs for `reidentify` to hand it a lost track's id.
+            Lower re-identifies returning people sooner online, and more often as a stranger
+            who fits the phone for a second or two: at 3, 38 of 77 re-identifications on
+            simulated tune scenes joined two different people (`trackfuse.metrics.joins`);
+            at 20 (chosen there) 1 of 7, and the offline phone paths join the rest
+            (docs/phone-identity.md, "Joins").
         distinct_margin: a new pair must lead the runner-up track for that phone, and the
             runner-up phone for that track, by this much evidence. Raising it avoids coin-flip
             matches among people walking together, at the price of later matches for them.
@@ -153,7 +158,7 @@ class MatcherConfig(Config):
     hysteresis: float = bounded(1.0, 0.0, 1e9, "evidence bonus of the current pair")
     gate_cost: float = bounded(3.0, _POS, 1e9, "window range loss that gates a pair out")
     gate_min_frames: int = bounded(3, 1, 10**9, "range frames the gate needs", integer=True)
-    reid_score: float = bounded(3.0, 0.0, 1e9, "evidence a re-identification needs")
+    reid_score: float = bounded(20.0, 0.0, 1e9, "evidence a re-identification needs")
     distinct_margin: float = bounded(0.0, 0.0, 1e9, "lead over the runner-up")
     competition: float = bounded(0.85, 0.0, 1.0, "fraction of the best rival's score removed")
     motion_window_s: float = bounded(1.0, _POS, 1e9, "gait / turn window, s")

@@ -104,7 +104,11 @@ class PathConfig(Config):
         join_veto: with `PipelineConfig.offline_method` "hybrid", a track keeps the greedy
             scores' phone for joining only when its mean posterior for that phone is at
             least this (0: every greedy join stands). Raising it joins fewer fragments, and
-            fewer of two different people.
+            fewer of two different people: at 0, 44 of the 71 phone joins on simulated tune
+            scenes joined two people, at 0.2 (chosen there, with `MatcherConfig.reid_score`
+            20) 13 of 60, and 0.5 was level on HOTA with fewer right joins; on the
+            real-trajectory test split 19 of 21 against 1 of 3 (docs/phone-identity.md,
+            "Joins").
         cut_tracks: cut tracks where the phones say they changed person (`split_points`)
             before deciding. Off by default: on the nine simulated campus test scenes the cuts
             cost more switches than they fixed (IDSW 111 -> 124, HOTA 0.584 -> 0.557).
@@ -135,7 +139,7 @@ class PathConfig(Config):
     min_windows: int = bounded(2, 1, 10**6, "least observed windows", integer=True)
     overlap_s: float = bounded(0.5, 0.0, 1e6, "common seconds of different people")
     cut_tracks: bool = False
-    join_veto: float = bounded(0.0, 0.0, 1.0, "least posterior for a greedy join")
+    join_veto: float = bounded(0.2, 0.0, 1.0, "least posterior for a greedy join")
     split_accept: float = bounded(0.8, 0.5, 1.0, "posterior that labels a window for cuts")
     split_windows: int = bounded(3, 1, 10**6, "least windows on each side of a cut", integer=True)
 

@@ -18,10 +18,15 @@ def test_phone_matcher_is_an_identity_hook():
 
 
 def test_tracker_with_phone_matcher_reidentifies_after_long_occlusion():
+    """The mechanism, at a low evidence threshold: the default `reid_score` (20) is reached
+    here only after the tracker's 2 s re-identification window, and leaves the join to the
+    offline phone stitching (docs/phone-identity.md, "Joins")."""
     scene = synth_scene(n_people=3, seconds=30, seed=21)
     scene.visible[:] = True
     gap = (100, 200)  # person 0 hidden for 10 s; the track buffer is 1 s
-    matcher = PhoneMatcher(MatcherConfig(), camera=CAM, image_size=(1280, 720), frame_rate=FPS)
+    matcher = PhoneMatcher(
+        MatcherConfig(reid_score=3.0), camera=CAM, image_size=(1280, 720), frame_rate=FPS
+    )
     tracker = Tracker(
         TrackerConfig(track_buffer_s=1.0),
         image_size=(1280, 720),

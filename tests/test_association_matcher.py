@@ -274,11 +274,14 @@ def test_nan_and_negative_ftm_are_no_evidence_not_a_match():
 
 
 def test_hidden_person_keeps_phone_and_reidentifies_after_long_gap():
+    """The mechanism at a low evidence threshold (the default `reid_score` 20 waits longer
+    than these 3 s: tests/test_association_hook.py)."""
     scene = synth_scene(n_people=4, seconds=40, seed=7)
     scene.visible[:] = True
     m = PhoneMatcher(
-        MatcherConfig(window_frames=10), camera=CAM, image_size=(1280, 720), frame_rate=FPS
-    )
+        MatcherConfig(window_frames=10, reid_score=3.0), camera=CAM, image_size=(1280, 720),
+        frame_rate=FPS,
+    )  # fmt: skip
     gap = (150, 300)  # person 0 hidden for 15 s (longer than any track buffer)
     new_id = 100
     reid: dict[int, int] = {}

@@ -144,7 +144,7 @@ def test_learned_term_is_used() -> None:
     assert pp.assign_from_posteriors(trs, b, frame_rate=fps) == {1: "p0"}
 
 
-def test_join_veto_is_bounded_and_off_by_default() -> None:
-    assert pp.PathConfig().join_veto == 0.0
+def test_join_veto_is_bounded_and_on_by_default() -> None:
+    assert pp.PathConfig().join_veto == 0.2
     with pytest.raises(ValueError, match="join_veto"):
         pp.PathConfig(join_veto=1.5)

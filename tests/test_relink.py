@@ -296,13 +296,13 @@ class _ReidLater:
         return {int(new_tracks.ids[0]): int(candidates.ids[np.flatnonzero(ok)[0]])}
 
 
-def _run_returning_person(adopt: bool) -> tuple[set[int], set[int], list]:
+def _run_returning_person(adopt: bool, wait: int = 5) -> tuple[set[int], set[int], list]:
     from trackfuse.pipeline import Pipeline, PipelineConfig
 
     tr = Tracker(TrackerConfig(track_buffer_s=0.3), frame_rate=10.0, image_size=SIZE)
-    pipe = Pipeline(None, tr, _ReidLater(5), None, config=PipelineConfig(lag_frames=10))
+    pipe = Pipeline(None, tr, _ReidLater(wait), None, config=PipelineConfig(lag_frames=10))
     if not adopt:
-        pipe._adopt = lambda new, old: None  # type: ignore[method-assign]
+        pipe._adopt = lambda *a, **k: None  # type: ignore[method-assign]
     results = []
     for k in range(10):
         results.append(pipe.step(_det(100.0 + 5 * k), None, 0.1 * k))

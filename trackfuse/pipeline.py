@@ -75,7 +75,7 @@ from trackfuse.stitch import (
     stitch_by_phone,
     without_frames,
 )
-from trackfuse.types import Detections, PhoneFrame, Source, State, Track
+from trackfuse.types import Detections, Join, PhoneFrame, Source, State, Track
 
 __all__ = ["FrameResult", "Pipeline", "PipelineConfig"]
 
@@ -587,6 +587,8 @@ class Pipeline:
         self.detect_every = 1  # run.run_sequence detects on every N-th frame
         self._pending: deque[_FrameRec] = deque()
         self._hist: dict[int, _History] = {}
+        self._joins_online: list[Join] = []  # the tracker's re-identifications (step)
+        self._joins_offline: list[Join] = []  # the last finish's stitching
         # window, lag and stride count frames at 10 Hz: the same seconds at any frame rate
         # (a 30 Hz window holds 5 s of history, not 1.7 s; the learned filler resamples it)
         per10 = float(tracker.frame_rate) / 10.0
@@ -663,8 +665,11 @@ class Pipeline:
         ids = ft.ids
         phone_ids = ft.phone_ids
         rows = range(len(ft))
-        for new, old in self.tracker.relinked_now.items():  # the identity hook's, this frame
-            self._adopt(new, old)
+        if self.tracker.relinked_now:  # the identity hook's re-identifications, this frame
+            phone_of = dict(zip(ft.ids.tolist(), ft.phone_ids.tolist()))
+            for new, old in self.tracker.relinked_now.items():
+                self._adopt(new, old, "reid", str(phone_of.get(old) or ""),
+                            self.tracker.relinked_frames[new])  # fmt: skip
         if self._relinker is not None:
             relinked = self._relink_ghosts(phone_readings, tk)
             if relinked:
@@ -811,13 +816,17 @@ class Pipeline:
             self._filler, times, self._phone_frames, self.tracker.image_size,
             self.tracker.config.out_of_view_fraction, heading=self._offline_heading(),
         )  # fmt: skip
+        log_p: list[tuple[int, int, int, int]] = []
+        log_m: list[tuple[int, int, int, int]] = []
+        phone = {t.id: t.phone_id or "" for t in tracks}
         if self.config.stitch_by_phone:
-            tracks, joined = stitch_by_phone(tracks, times, self.config.stitch_max_gap_s)
+            tracks, joined = stitch_by_phone(tracks, times, self.config.stitch_max_gap_s, log_p)
             if joined and self.infiller is not None:
                 done = {t.id: t for t in gaps.fill([t for t in tracks if t.id in joined])}
                 tracks = [done.get(t.id, t) for t in tracks]
         if self.config.stitch_by_motion:
-            tracks, joined_m, links = stitch_by_motion(tracks, times, self.config.motion_stitch)
+            tracks, joined_m, links = stitch_by_motion(tracks, times, self.config.motion_stitch,
+                                                       log_m)  # fmt: skip
             self.motion_links += links
             if joined_m and self.infiller is not None:
                 by_id = {t.id: t for t in tracks}
@@ -826,6 +835,8 @@ class Pipeline:
                     if empty:
                         done[tid] = without_frames(done[tid], empty)
                 tracks = [done.get(t.id, t) for t in tracks]
+        self._joins_offline = [Join("phone", a, b, e, s, phone.get(a, "")) for a, b, e, s in log_p]
+        self._joins_offline += [Join("motion", a, b, e, s) for a, b, e, s in log_m]
         return tracks
 
     def _offline_phones(self, tracks: list[Track], method: str, tables: Any) -> list[Track]:  # noqa: ANN401
@@ -891,6 +902,14 @@ class Pipeline:
             return self._heading.calibration()
         return self._heading.calibration(min_walk_s=cfg.heading_min_walk_s,
                                          max_std_deg=cfg.heading_max_std_deg)  # fmt: skip
+
+    @property
+    def joins(self) -> list[Join]:
+        """Every join of two pieces of track under one id (`trackfuse.metrics.joins`): the
+        tracker's re-identifications so far (the phone matcher's, "reid"; the phone ghosts',
+        "ghost") and the last `finish`'s stitching ("phone", "motion"), in that order.
+        `trackfuse track` writes them to joins.json; `trackfuse evaluate` scores them."""
+        return [*self._joins_online, *self._joins_offline]
 
     @property
     def ghost_relinks(self) -> list[dict[str, float | int]]:
@@ -982,6 +1001,7 @@ class Pipeline:
                                               default=0.0)
                     for e in evs
                 ])  # fmt: skip
+        ghost_phone = {tid: g.phone for tid, g in rl.ghosts.items()}  # (match ends the ghosts)
         mapping = rl.match(young.ids, young.first_t, young.layouts, phones, cands, edge, rz,
                            heading, others, margin, speed)  # fmt: skip
         if not mapping:
@@ -991,17 +1011,23 @@ class Pipeline:
         for new, old in mapping.items():
             if callable(rename):
                 rename(new, old)
-            self._adopt(new, old)
+            self._adopt(new, old, "ghost", ghost_phone.get(old, ""),
+                        self.tracker.relinked_frames[new])  # fmt: skip
         return mapping
 
-    def _adopt(self, new: int, old: int) -> None:
-        """Track `new` became `old`: merge its history into old's; in the frames not emitted
+    def _adopt(self, new: int, old: int, kind: str, phone: str, frames: tuple[int, int]) -> None:
+        """Track `new` became `old` (a `kind` join through `phone` between `frames`, old's last
+        observed frame and new's first, `Tracker.relinked_frames`, logged in `joins`; phone
+        "" takes the histories'): merge its history into old's; in the frames not emitted
         yet, new's row takes old's place where old has none, or where new's is emitted and
         either observed or old's is not emitted (an observed row replaces old's extension
         box, which leaves the whole-run extension too); new's own extension frames join
         old's."""
         h_new = self._hist.pop(new, None)
         h_old = self._hist.get(old)
+        phone = phone or (h_new.phone if h_new is not None else "") or (
+            h_old.phone if h_old is not None else "")  # fmt: skip
+        self._joins_online.append(Join(kind, old, new, frames[0], frames[1], phone))
         if h_new is not None and h_old is None:
             self._hist[old] = h_new
         elif h_new is not None and h_old is not None:

@@ -613,7 +613,8 @@ def track_sequence(
     heading_bearing: bool = True,
     relink_ghosts: bool = False,
 ) -> TrackRun:
-    """Track one input; write out_dir/tracks.txt, tracks.csv, heading.json (with phone logs,
+    """Track one input; write out_dir/tracks.txt, tracks.csv, joins.json (`Pipeline.joins`:
+    which pieces of track were joined under one id), heading.json (with phone logs,
     `write_heading`) (+ annotated.mp4, calibration.json when the camera was self-calibrated,
     and relinks.json with `relink_ghosts` when the ghosts re-linked anyone:
     `Pipeline.ghost_relinks`).
@@ -675,8 +676,14 @@ def track_sequence(
                 pipe = again
         secs = time.perf_counter() - t0
         out = Path(out_dir)
+        # an earlier run's joins.json must never sit beside these tracks: gone first, then
+        # written last (a failure between leaves none, which nothing scores)
+        (out / "joins.json").unlink(missing_ok=True)
         txt, csv = write_tracks(out, tracks, seq.info.image_size)
         write_heading(out, tracks, seq)
+        from trackfuse.io.joins import write_joins
+
+        write_joins(out / "joins.json", pipe.joins)
         if relink_ghosts and pipe.ghost_relinks:
             import json
 

@@ -580,13 +580,18 @@ class GapFill:
 
 
 def stitch_by_phone(
-    tracks: list[Track], times: F64, max_gap_s: float
+    tracks: list[Track],
+    times: F64,
+    max_gap_s: float,
+    log: list[tuple[int, int, int, int]] | None = None,
 ) -> tuple[list[Track], set[int]]:
     """Join time-disjoint tracks that carry the same phone into one id (the earlier one's).
 
     A later track joins when it starts after the earlier one's last sighting before it (within
     `max_gap_s` seconds), or lies wholly inside a hidden span of the earlier one (that one was
-    re-identified after it); the frames between are left out for the gap filler.
+    re-identified after it); the frames between are left out for the gap filler. `log`, when
+    given, gets (kept id, absorbed id, last observed frame before, first observed frame
+    after) for every junction (two for a track inside a hidden span: into it and out).
 
     Returns:
         (tracks, ids of the tracks that absorbed another), in the input's order.
@@ -616,6 +621,10 @@ def stitch_by_phone(
                 continue
             end = int(before[-1])
             resume = int(after[0]) if len(after) else None
+            if log is not None:
+                log.append((head.id, nxt.id, end, int(n_seen[0])))
+                if resume is not None:  # nxt filled a hidden span: a second junction after it
+                    log.append((head.id, nxt.id, last, resume))
             head = concat_tracks(head, nxt, end, resume, last)
             result[head.id] = head
             gone.add(nxt.id)
@@ -626,9 +635,13 @@ def stitch_by_phone(
 
 
 def stitch_by_motion(
-    tracks: list[Track], times: F64, config: MotionStitchConfig
+    tracks: list[Track],
+    times: F64,
+    config: MotionStitchConfig,
+    log: list[tuple[int, int, int, int]] | None = None,
 ) -> tuple[list[Track], dict[int, list[tuple[int, int]]], int]:
-    """Join fragments of one person by their motion (`motion_links`, `chains`).
+    """Join fragments of one person by their motion (`motion_links`, `chains`); `log` as
+    `stitch_by_phone`'s.
 
     Returns:
         (tracks, joined, links): the tracks in the input's order with each chain under its
@@ -655,6 +668,8 @@ def stitch_by_motion(
                 head.phone_id or nxt.phone_id
             ):
                 gaps.append((last, first))
+            if log is not None:
+                log.append((head.id, nxt.id, int(last), int(first)))
             head = concat_tracks(head, nxt, last)
             gone.add(nxt.id)
         result[head.id] = head

@@ -509,6 +509,7 @@ _ARRAYS = (
     "_status",
     "_hits",
     "_first_t",
+    "_first_frame",
     "_obs",
     "_depth",
     "_depth_rate",
@@ -599,6 +600,8 @@ class Tracker:
         self._alias: dict[int, int] = {}  # re-identified id -> the id it took
         #: the re-identifications of the latest update (and `relink` calls since): {young: old}
         self.relinked_now: dict[int, int] = {}
+        # {young id: (old's last observed frame, young's first)} of this update's relinks
+        self.relinked_frames: dict[int, tuple[int, int]] = {}
         self._phone_of: dict[int, str] = {}  # the last phone each id had
         # Removed confirmed tracks (re-identification candidates).
         self._dormant = {
@@ -617,6 +620,7 @@ class Tracker:
         self._status = np.zeros(0, np.int8)
         self._hits = np.zeros(0, np.int64)
         self._first_t = np.zeros(0)
+        self._first_frame = np.zeros(0, np.int64)  # frame number of each track's birth
         # The last observation, one row per track (one fancy assignment per frame instead of
         # four): [t (s), frame number (exact in float64), score, cx, cy, w, h (the detection
         # box, px)]. `_OBS_*` name the columns.
@@ -695,6 +699,7 @@ class Tracker:
         dt = 0.0 if self.t is None else t - self.t
         self.frame, self.t = frame, t
         self.relinked_now = {}
+        self.relinked_frames = {}
         if detections is None:
             return self._predict_only(dt, phones)
 
@@ -936,6 +941,7 @@ class Tracker:
             "_status": st,
             "_hits": np.ones(k, np.int64),
             "_first_t": np.full(k, t),
+            "_first_frame": np.full(k, frame, np.int64),
             "_obs": obs,
             "_depth": depth.copy(),
             "_depth_rate": np.full(k, np.nan),
@@ -1220,6 +1226,11 @@ class Tracker:
                 self._phone_of[old_id] = str(self._phone[row][0])
             self._alias[new_id] = old_id
             self.relinked_now[new_id] = old_id
+            # the join's frames: old's last observation, the young track's first (its birth)
+            self.relinked_frames[new_id] = (
+                int(cands.last_frame[ci[0]]),
+                int(self._first_frame[row][0]),
+            )
             self._confirmed.add(old_id)
 
     # -- offline ---------------------------------------------------------------------------

@@ -373,3 +373,30 @@ class Track:
     def boxes(self) -> NDArray[np.float64]:
         """(F, 4) xyxy pixels."""
         return bx.layout_to_xyxy(self.layouts)
+
+
+#: the kinds of join the pipeline logs, in report order
+JOIN_KINDS = ("reid", "ghost", "phone", "motion")
+
+
+@dataclass(frozen=True)
+class Join:
+    """One join: `track_id` took over `joined_id`'s piece (or the reverse for a
+    re-identification, where the young track `joined_id` takes the old id `track_id`).
+
+    Attributes:
+        kind: one of `JOIN_KINDS`.
+        track_id: the id both pieces carry after the join (frames before `end_frame`).
+        joined_id: the id the later piece had before the join.
+        end_frame: last observed frame of the earlier piece before the join (1-based).
+        start_frame: first frame of the later piece (> end_frame; a re-identified young
+            track's birth frame).
+        phone_id: the phone behind a phone join ("" for motion joins).
+    """
+
+    kind: str
+    track_id: int
+    joined_id: int
+    end_frame: int
+    start_frame: int
+    phone_id: str = ""

@@ -12,7 +12,11 @@ the matched pairs. Undefined values (e.g. occluded_recall_long without long gaps
 Occlusion metrics (gt boxes that no detection covers at IoU 0.5, gaps split at --long-gap-s)
 use each SEQ's det/det.txt or --det; without either they are null. Phone-identity metrics
 (phone_IDP, owner_phone_recall, phone_time_to_correct_*) appear where SEQ/phones/owners.csv
-exists and tracks.csv beside tracks.txt carries phone ids.
+exists and tracks.csv beside tracks.txt carries phone ids. Join precision (joins_KIND,
+joins_KIND_wrong, joins_KIND_unknown for KIND reid, ghost, phone, motion: how many of the
+tracker's joins of two pieces under one id kept one person) appears in the JSON where
+joins.json (written by `trackfuse track`) lies beside tracks.txt; the table's badJnPh and
+badJnMo columns count the phone-driven and motion joins that joined two people.
 """
 
 from __future__ import annotations
@@ -41,13 +45,16 @@ TABLE_COLUMNS: tuple[tuple[str, str, bool], ...] = (
     ("occluded_recall_long", "occR>=1s", True),
     ("occluded_iou", "occIoU", True),
     ("phone_IDP", "phIDP", True),
+    ("joins_phone_all_wrong", "badJnPh", False),
+    ("joins_motion_wrong", "badJnMo", False),
 )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "evaluate",
-        help="HOTA, CLEAR MOT, IDF1, occlusion recovery and phone identity of tracker output",
+        help="HOTA, CLEAR MOT, IDF1, occlusion recovery, phone identity and join precision of "
+        "tracker output",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -374,15 +374,10 @@ def run_collect(pipe: Any, seq: Any) -> tuple[list[Any], list[Any]]:  # noqa: AN
     return [r for r in results if r.final and r.frame > 0], pipe.finish()
 
 
-def run_scene(
-    work: Path, preset: str, seed: int, frames: int, lag_frames: int = 10
-) -> dict[str, Any]:
-    """Simulate one random-north scene (cached under `work`) and run and score every row
-    (`lag_frames`: `PipelineConfig.lag_frames`, how late the per-frame results are final)."""
-    from trackfuse.compare import evaluate_tracks
-    from trackfuse.heading import calibrate_tracks
-    from trackfuse.io.datasets import Sequence
-    from trackfuse.run import build_pipeline, heading_camera
+def scene_folder(work: Path, preset: str, seed: int, frames: int) -> tuple[Any, Path]:
+    """(scene, folder): the random-north scene `preset`/`seed` (compass north from the seed,
+    `trackfuse.sim.corpus.north_offset_deg`) of `frames` frames, written under `work` once
+    (WORK/PRESET-SEED-FRAMES-rn) and simulated again (deterministic) for its ground truth."""
     from trackfuse.sim.corpus import north_offset_deg
     from trackfuse.sim.scene import SimConfig, simulate_scene, write_scene
 
@@ -392,6 +387,20 @@ def run_scene(
     folder = work / f"{preset}-{seed:07d}-{frames}-rn"
     if not (folder / "sim.json").is_file():
         write_scene(scene, folder, video=False)
+    return scene, folder
+
+
+def run_scene(
+    work: Path, preset: str, seed: int, frames: int, lag_frames: int = 10
+) -> dict[str, Any]:
+    """Simulate one random-north scene (cached under `work`) and run and score every row
+    (`lag_frames`: `PipelineConfig.lag_frames`, how late the per-frame results are final)."""
+    from trackfuse.compare import evaluate_tracks
+    from trackfuse.heading import calibrate_tracks
+    from trackfuse.io.datasets import Sequence
+    from trackfuse.run import build_pipeline, heading_camera
+
+    scene, folder = scene_folder(work, preset, seed, frames)
     out: dict[str, Any] = {"preset": preset, "seed": seed, "frames": frames, "rows": {}}
     for name, over in ROWS:
         seq = Sequence.open(folder)

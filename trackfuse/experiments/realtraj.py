@@ -360,6 +360,7 @@ def curve_one(
     default) and out_dir/accept-A/."""
     from trackfuse.io.datasets import Sequence as Seq
     from trackfuse.io.datasets import write_tracks
+    from trackfuse.io.joins import write_joins
     from trackfuse.run import build_pipeline, run_sequence
 
     t0 = time.perf_counter()
@@ -368,6 +369,7 @@ def curve_one(
         pipe = build_pipeline(seq, detector="file", phones=True, calibrate=CALIBRATE)
         tracks = run_sequence(pipe, seq)
         write_tracks(out_dir, tracks, seq.info.image_size)
+        write_joins(out_dir / "joins.json", pipe.joins)
         res = score_one(seq_dir, out_dir)
         res["seconds"] = time.perf_counter() - t0
         curve: dict[float, dict[str, float]] = {}
@@ -376,6 +378,7 @@ def curve_one(
                 tr = pipe.finish()
             d = out_dir / f"accept-{a:g}"
             write_tracks(d, tr, seq.info.image_size)
+            write_joins(d / "joins.json", pipe.joins)
             curve[float(a)] = score_one(seq_dir, d)
     finally:
         seq.close()
@@ -384,7 +387,8 @@ def curve_one(
 
 _KEYS = ("IDF1", "IDSW", "HOTA", "MOTA", "phone_IDP", "owner_phone_recall",
          "owner_phone_recall_tracked", "phone_assigned_track_frames",
-         "phone_correct_track_frames", "phone_owner_frames", "phone_owner_frames_tracked")  # fmt: skip
+         "phone_correct_track_frames", "phone_owner_frames", "phone_owner_frames_tracked",
+         "joins_phone_all", "joins_phone_all_wrong", "joins_motion", "joins_motion_wrong")  # fmt: skip
 
 
 def score_one(seq_dir: Path, out_dir: Path) -> dict[str, float]:
@@ -484,6 +488,8 @@ def summarize(per: Mapping[str, Mapping[str, float]]) -> dict[str, float]:
     idp = [float(r.get("phone_IDP", 0.0)) if np.isfinite(r.get("phone_IDP", np.nan)) else 0.0
            for r in per.values()]  # fmt: skip
     out["min_IDP"] = float(min(idp)) if idp else float("nan")
+    for k in ("joins_phone_all", "joins_phone_all_wrong", "joins_motion", "joins_motion_wrong"):
+        out[k] = float(sum(r.get(k, 0.0) for r in per.values()))
     return out
 
 
@@ -512,7 +518,9 @@ def results_table(results: Mapping) -> str:
             lines.append(
                 f"| {model} | pooled: IDP {s['pooled_IDP']:.3f}, coverage "
                 f"{s['pooled_coverage']:.3f} (of tracked owner frames "
-                f"{s['pooled_coverage_tracked']:.3f}) | | | | | |"
+                f"{s['pooled_coverage_tracked']:.3f}); phone joins right / wrong "
+                f"{s['joins_phone_all'] - s['joins_phone_all_wrong']:.0f} / "
+                f"{s['joins_phone_all_wrong']:.0f} (trackfuse.metrics.joins) | | | | | |"
             )
     for model, per_seq in results.get("curves", {}).items():
         lines += ["", f"IDP against owner coverage, {model} (pooled over the split; "

@@ -13,22 +13,29 @@ Keys of `metrics()` (ratios are fractions in [0, 1]; counts are ints; NaN = unde
                                                    (NaN / 0 when no detections were given)
   phone_IDP owner_phone_recall phone_time_to_correct_mean_s / _median_s phone_* counts
                                                                      (only with phones + owners)
+  joins_KIND joins_KIND_wrong joins_KIND_unknown (KIND reid ghost phone motion), joins_phone_all
+  joins_phone_all_wrong          (only with the tracker's joins.json: `trackfuse.metrics.joins`)
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from trackfuse.io.joins import read_joins
 from trackfuse.metrics.hota import HotaResult, combine_hota, hota
 from trackfuse.metrics.identity import IdentityCounts, phone_identity
+from trackfuse.metrics.joins import JoinCounts, score_joins
 from trackfuse.metrics.mot import ClearCounts, clear_identity, combine_clear
 from trackfuse.metrics.occlusion import OcclusionCounts, occlusion_recovery, undetected_mask
 from trackfuse.metrics.preprocess import prepare_sequence
+from trackfuse.types import Join
 
 __all__ = ["SequenceEvaluation", "combine", "evaluate_folder", "evaluate_sequence"]
 
@@ -43,6 +50,7 @@ class SequenceEvaluation:
     occlusion: OcclusionCounts | None = None
     identity: IdentityCounts | None = None
     removed_tracker_boxes: int = 0
+    joins: JoinCounts | None = None
 
     def metrics(self) -> dict[str, float | int]:
         """The flat dict of figures (see the module docstring for the keys)."""
@@ -72,6 +80,8 @@ class SequenceEvaluation:
         out.update((self.occlusion or OcclusionCounts()).summary())
         if self.identity is not None:
             out.update(self.identity.summary())
+        if self.joins is not None:
+            out.update(self.joins.summary())
         return out
 
 
@@ -97,6 +107,7 @@ def evaluate_sequence(
     long_gap_s: float = 1.0,
     gt_source: str = "ground truth",
     tr_source: str = "tracks",
+    joins: Iterable[Join] | None = None,
 ) -> SequenceEvaluation:
     """Evaluate one sequence from arrays (boxes tlwh pixels, frames 1-based).
 
@@ -110,6 +121,7 @@ def evaluate_sequence(
         benchmark: MOTChallenge preprocessing ("auto", "MOT15", "MOT16+", "MOT20").
         occluded_iou_threshold: IoU at which a track box recovers an undetected gt box.
         long_gap_s: gaps of at least this many seconds are "long".
+        joins: the tracker's joins (`trackfuse.metrics.joins`), scored against the matching.
     """
     seq = prepare_sequence(
         gt_frames,
@@ -164,24 +176,30 @@ def evaluate_sequence(
         occlusion=occ,
         identity=ident,
         removed_tracker_boxes=seq.removed_tracker_boxes,
+        joins=None if joins is None else score_joins(joins, matches, frame_rate),
     )
 
 
+_C = TypeVar("_C", OcclusionCounts, IdentityCounts, JoinCounts)
+
+
+def _total(counts: list[_C | None], zero: _C) -> _C | None:
+    """The sum of the counts that are there (None when none is)."""
+    have = [c for c in counts if c is not None]
+    if not have:
+        return None
+    out = zero
+    for c in have:
+        out = out + c
+    return out
+
+
 def combine(parts: list[SequenceEvaluation], name: str = "COMBINED") -> SequenceEvaluation:
-    """Combine sequences: HOTA as TrackEval, counts summed; occlusion and identity over the
-    sequences that have them (None when none has)."""
-    occ = [p.occlusion for p in parts if p.occlusion is not None]
-    ident = [p.identity for p in parts if p.identity is not None]
-    occ_sum = None
-    if occ:
-        occ_sum = OcclusionCounts()
-        for o in occ:
-            occ_sum = occ_sum + o
-    ident_sum = None
-    if ident:
-        ident_sum = IdentityCounts()
-        for i in ident:
-            ident_sum = ident_sum + i
+    """Combine sequences: HOTA as TrackEval, counts summed; occlusion, identity and joins over
+    the sequences that have them (None when none has)."""
+    occ_sum = _total([p.occlusion for p in parts], OcclusionCounts())
+    ident_sum = _total([p.identity for p in parts], IdentityCounts())
+    join_sum = _total([p.joins for p in parts], JoinCounts())
     return SequenceEvaluation(
         name=name,
         hota=combine_hota([p.hota for p in parts]),
@@ -189,6 +207,7 @@ def combine(parts: list[SequenceEvaluation], name: str = "COMBINED") -> Sequence
         occlusion=occ_sum,
         identity=ident_sum,
         removed_tracker_boxes=sum(p.removed_tracker_boxes for p in parts),
+        joins=join_sum,
     )
 
 
@@ -204,7 +223,8 @@ def evaluate_folder(
     """Evaluate `tracks` (a tracks.txt, or a folder holding tracks.txt and optionally
     tracks.csv) against the sequence folder `seq_dir` (seqinfo.ini, gt/gt.txt required;
     det/det.txt, or the det.txt file `det`, enables the occlusion metrics; phones/owners.csv
-    plus phone ids in tracks.csv enable the identity metrics).
+    plus phone ids in tracks.csv enable the identity metrics; joins.json beside tracks.txt
+    the join precision, `trackfuse.metrics.joins`).
 
     Raises:
         FileNotFoundError: no gt/gt.txt or no tracks.txt.
@@ -266,6 +286,9 @@ def evaluate_folder(
         long_gap_s=long_gap_s,
         gt_source=str(Path(seq_dir) / "gt" / "gt.txt"),
         tr_source=str(txt),
+        joins=read_joins(jf)
+        if txt.name == "tracks.txt" and (jf := txt.with_name("joins.json")).is_file()
+        else None,
     )
 
 
