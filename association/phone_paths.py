@@ -93,7 +93,21 @@ class PathConfig(Config):
         temper: multiplies every window's evidence (correlated windows).
         motion_weight, turn_weight: weights of the motion and turn evidence per frame at 10 Hz
             (0 drops the term).
-        motion_window_s: baseline of the ground speed and of the turns, s.
+        motion_window_s: baseline of the ground speed and of the turns, s (also the phone's
+            gait-energy window).
+        motion_smooth: take the ground speed and turns from each track's positions averaged
+            over `motion_window_s` (centred) instead of the raw ones. A far person's monocular
+            ground position jitters by tenths of a metre per frame; over the raw 1 s baseline a
+            standing person then "walks" at 0.6-0.9 m/s (MOT17-04 at 20 m) and the motion
+            evidence turns against the true owner. Off by default (below).
+        speed_noise_aware: with `motion_smooth`, subtract each track's speed noise floor
+            (from its frame-to-frame jitter) before the moving probability and the turn gate,
+            and widen the moving probability's softness by it. Window-level AUC of the motion
+            evidence, owner against the people tracked beside them
+            (`python -m trackfuse.experiments.motion_cue`): real-trajectory tune 0.585 at the
+            defaults, 0.683 with both and a 2 s window; simulated tune 0.567 and 0.634. End to
+            end on the two tune splits no weight of the sharper term was better on both
+            (docs/phone-identity.md, "The motion cue"), so both stay off.
         learned_weight: weight of `association.learned_match`'s per-window LLR (its windows
             centred on each of these; 0 leaves it out).
         accept: least mean posterior over a track's observed windows for it to take the phone
@@ -134,6 +148,8 @@ class PathConfig(Config):
     motion_weight: float = bounded(0.2, 0.0, 100.0, "motion evidence weight")
     turn_weight: float = bounded(0.2, 0.0, 100.0, "turn evidence weight")
     motion_window_s: float = bounded(1.0, 0.05, 60.0, "speed / turn baseline, s")
+    motion_smooth: bool = False
+    speed_noise_aware: bool = False
     learned_weight: float = bounded(0.0, 0.0, 100.0, "weight of the learned matching term")
     accept: float = bounded(0.8, 0.0, 1.0, "least mean posterior")
     min_windows: int = bounded(2, 1, 10**6, "least observed windows", integer=True)
@@ -276,6 +292,23 @@ def _phone_motion(imu: F64, times: F64, frame_rate: float, cfg: PathConfig) -> t
     return p_p, imf.phone_heading_change(imu, times, m)
 
 
+def _smoothed_positions(pos: F64, m: int) -> tuple[F64, F64]:
+    """Centred mean of each track's ground positions over m frames (N, F, 2), NaN where the
+    track is unobserved, and each track's per-frame position jitter (N,) m: the robust std
+    of its frame-to-frame steps / sqrt 2 (NaN-free; 0 for tracks too short to tell)."""
+    ok = np.isfinite(pos).all(axis=-1)  # (N, F)
+    sm = np.stack([imf.rolling_nanmean(pos[..., a], m) for a in (0, 1)], axis=-1)
+    h = (m - 1) // 2  # centred: the trailing mean ending h frames later (offline: no lag)
+    if h:
+        sm = np.concatenate([sm[:, h:], np.full((sm.shape[0], h, 2), np.nan)], axis=1)
+    sm = np.where(ok[..., None], sm, np.nan)
+    step = np.diff(pos, axis=1)  # (N, F - 1, 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mad = np.nanmedian(np.abs(step - np.nanmedian(step, axis=1, keepdims=True)), axis=(1, 2))
+    return sm, np.nan_to_num(1.4826 * mad / np.sqrt(2.0))
+
+
 def _motion_llr(
     pos: F64, times: F64, p_p: F64, p_turn: F64, frame_rate: float, edges: NDArray[np.int64],
     cfg: PathConfig,
@@ -287,10 +320,17 @@ def _motion_llr(
     if (cfg.motion_weight <= 0 and cfg.turn_weight <= 0) or n == 0 or p == 0:
         return out
     m = max(2, int(round(cfg.motion_window_s * frame_rate)))
+    if cfg.motion_smooth:
+        pos, noise = _smoothed_positions(pos, m)
     speed, heading = geo.ground_motion(pos, times, baseline_s=m / frame_rate)  # (N, F)
     per_frame = 10.0 / frame_rate
+    s_v = np.zeros((n, 1))
+    if cfg.motion_smooth and cfg.speed_noise_aware:
+        # the speed's noise floor: the mean of m jittered positions against the previous m,
+        # |noise| of a 2-D Gaussian of std sigma_p sqrt(2 / m) per axis, over m frames
+        s_v = noise[:, None] * np.sqrt(2.0 / m) / (m / frame_rate)  # (N, 1) m/s
     if cfg.motion_weight > 0:
-        p_t = C.moving_probability(speed, 0.4, 0.15)
+        p_t = C.moving_probability(speed - 1.25 * s_v, 0.4, np.sqrt(0.15**2 + s_v**2))
         valid = np.isfinite(p_t)[:, None] & np.isfinite(p_p)[None]
         z = np.where(valid, (p_t[:, None] - p_p[None]) / 0.25, 0.0)
         ll = np.where(valid, C.NULL_COSTS["motion"] - C.robust_loss(z, 2.0), np.nan)
@@ -298,7 +338,7 @@ def _motion_llr(
     if cfg.turn_weight > 0 and pos.shape[1] > m:
         tt = np.full_like(heading, np.nan)
         tt[:, m:] = imf.wrap_angle(heading[:, m:] - heading[:, :-m])
-        ok = np.isfinite(tt) & (np.nan_to_num(speed) >= 0.5)
+        ok = np.isfinite(tt) & (np.nan_to_num(speed - 1.25 * s_v) >= 0.5)
         valid = ok[:, None] & np.isfinite(p_turn)[None]
         z = np.where(valid, imf.wrap_angle(tt[:, None] - p_turn[None]) / 0.5, 0.0)
         ll = np.where(valid, C.NULL_COSTS["turn"] - C.robust_loss(z, 2.0), np.nan)

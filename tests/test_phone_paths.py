@@ -148,3 +148,50 @@ def test_join_veto_is_bounded_and_on_by_default() -> None:
     assert pp.PathConfig().join_veto == 0.2
     with pytest.raises(ValueError, match="join_veto"):
         pp.PathConfig(join_veto=1.5)
+
+
+def _jittered(fps: float, seconds: float, speed: float, jitter: float, seed: int) -> np.ndarray:
+    """(1, F, 2) ground positions of one person walking at `speed` m/s along x, each frame
+    jittered by `jitter` m per axis (a far person's monocular ground position)."""
+    t = np.arange(int(seconds * fps)) / fps
+    rng = np.random.default_rng(seed)
+    xy = np.stack([speed * t, np.full_like(t, 20.0)], -1) + rng.normal(0, jitter, (len(t), 2))
+    return xy[None]
+
+
+def test_smoothed_positions_estimate_the_jitter() -> None:
+    pos = _jittered(30.0, 20.0, 0.0, 0.4, seed=3)
+    pos[0, 100:130] = np.nan  # an unobserved stretch stays unobserved
+    sm, noise = pp._smoothed_positions(pos, 30)
+    assert noise.shape == (1,) and 0.32 < noise[0] < 0.48
+    assert np.isnan(sm[0, 100:130]).all() and np.isfinite(sm[0, 200:500]).all()
+    assert np.nanstd(sm[0, 200:500, 0]) < 0.4 * np.nanstd(pos[0, 200:500, 0])
+
+
+@pytest.mark.parametrize("fps", [10.0, 30.0])
+def test_standing_far_person_keeps_its_standing_phone(fps: float) -> None:
+    """Jitter of 0.4 m per frame makes a standing person 'walk' at the raw 1 s baseline; with
+    the smoothed, noise-aware speed (`motion_smooth`, `speed_noise_aware`) a standing phone
+    fits the standing person, and still not a walking one."""
+    n = int(30 * fps)
+    times = np.arange(n) / fps
+    p_p = np.full((1, n), 0.03)  # the phone's moving probability: standing
+    p_turn = np.full((1, n), np.nan)
+    edges = pp._window_edges(n, fps, 1.0)
+    stand = _jittered(fps, 30.0, 0.0, 0.4, seed=1)
+    walk = _jittered(fps, 30.0, 1.3, 0.4, seed=2)
+    pos = np.concatenate([stand, walk])
+    raw = pp._motion_llr(pos, times, p_p, p_turn, fps, edges, pp.PathConfig(turn_weight=0.0))
+    cfg = pp.PathConfig(turn_weight=0.0, motion_smooth=True, speed_noise_aware=True,
+                        motion_window_s=2.0)  # fmt: skip
+    new = pp._motion_llr(pos, times, p_p, p_turn, fps, edges, cfg)
+    plain = pp._motion_llr(pos, times, p_p, p_turn, fps, edges,
+                           pp.PathConfig(turn_weight=0.0, motion_window_s=2.0))  # fmt: skip
+    assert raw.shape == new.shape == (2, 1, len(edges) - 1)
+    gap = new[0].sum() - new[1].sum()
+    # raw: the standing person is hardly told from the walking one; the longer baseline
+    # alone tells them apart less well than with the smoothing
+    assert raw[0].sum() - raw[1].sum() < 0.5 * gap
+    assert plain[0].sum() - plain[1].sum() < gap / 1.25
+    assert new[0].sum() > new[1].sum() + 10.0
+    assert new[0].sum() > raw[0].sum()

@@ -3,6 +3,7 @@
     python -m trackfuse.experiments.joins --out DIR [--seeds 2000010-2000014] [--tune]
     python -m trackfuse.experiments.joins --out DIR --real CORPUS [--split test|tune]
     python -m trackfuse.experiments.joins --out DIR --sequences SEQ...   # any sequence folders
+    python -m trackfuse.experiments.joins --out DIR ... --set KEY=VALUE...  # defaults vs one change
 
 Tracks every scene with `trackfuse.run.track_sequence` (phones on, the defaults) once per row
 and scores each join the run logged (joins.json: the phone matcher's online
@@ -105,8 +106,20 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --real: its split (default test)")  # fmt: skip
     ap.add_argument("--sequences", type=Path, nargs="+", default=None, metavar="SEQ",
                     help="sequence folders (gt/, phones/) instead of simulated scenes")  # fmt: skip
+    ap.add_argument("--set", nargs="+", default=None, metavar="KEY=VALUE",
+                    help="run the defaults and one row with these overrides instead of ROWS "
+                    "(`realtraj.matcher_overrides` keys, e.g. paths.motion_weight=0.05)")  # fmt: skip
     args = ap.parse_args(argv)
     real = args.real is not None
+    rows_todo = ROWS
+    if args.set:
+        from trackfuse.experiments import realtraj as rt
+
+        bad = [kv for kv in args.set if "=" not in kv]
+        if bad:
+            ap.error(f"--set: expected KEY=VALUE, got {' '.join(bad)}")
+        over = {k: rt._parse_value(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+        rows_todo = (("default", {}), (" ".join(args.set), over))
     if args.sequences:
         folders = list(args.sequences)
         missing = [str(f) for f in folders if not (f / "gt" / "gt.txt").is_file()]
@@ -135,9 +148,10 @@ def main(argv: list[str] | None = None) -> int:
         folders = [scene_folder(work, p, s, args.frames)[1] for p in presets for s in seeds]
         scenes = f"simulated random-north {', '.join(presets)}, seeds {args.seeds}"
     rows = {}
-    for name, over in ROWS:
+    for i, (name, over) in enumerate(rows_todo):
         t0 = time.perf_counter()
-        rows[name] = run_row(folders, args.out / name, over, real=real)
+        sub = ("default", "set")[i] if args.set else name
+        rows[name] = run_row(folders, args.out / sub, over, real=real)
         print(f"{name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     command = "python -m trackfuse.experiments.joins " + " ".join(
         argv if argv is not None else sys.argv[1:]
