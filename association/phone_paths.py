@@ -105,7 +105,7 @@ class PathConfig(Config):
             and widen the moving probability's softness by it. Window-level AUC of the motion
             evidence, owner against the people tracked beside them
             (`python -m trackfuse.experiments.motion_cue`): real-trajectory tune 0.585 at the
-            defaults, 0.683 with both and a 2 s window; simulated tune 0.567 and 0.634. End to
+            defaults, 0.685 with both and a 2 s window; simulated tune 0.562 and 0.629. End to
             end on the two tune splits no weight of the sharper term was better on both
             (docs/phone-identity.md, "The motion cue"), so both stay off.
         learned_weight: weight of `association.learned_match`'s per-window LLR (its windows
@@ -324,13 +324,14 @@ def _motion_llr(
         pos, noise = _smoothed_positions(pos, m)
     speed, heading = geo.ground_motion(pos, times, baseline_s=m / frame_rate)  # (N, F)
     per_frame = 10.0 / frame_rate
-    s_v = np.zeros((n, 1))
+    fast, soft = speed, 0.15  # the speed the moving probability and the turn gate read
     if cfg.motion_smooth and cfg.speed_noise_aware:
         # the speed's noise floor: the mean of m jittered positions against the previous m,
         # |noise| of a 2-D Gaussian of std sigma_p sqrt(2 / m) per axis, over m frames
         s_v = noise[:, None] * np.sqrt(2.0 / m) / (m / frame_rate)  # (N, 1) m/s
+        fast, soft = speed - 1.25 * s_v, np.sqrt(0.15**2 + s_v**2)
     if cfg.motion_weight > 0:
-        p_t = C.moving_probability(speed - 1.25 * s_v, 0.4, np.sqrt(0.15**2 + s_v**2))
+        p_t = C.moving_probability(fast, 0.4, soft)
         valid = np.isfinite(p_t)[:, None] & np.isfinite(p_p)[None]
         z = np.where(valid, (p_t[:, None] - p_p[None]) / 0.25, 0.0)
         ll = np.where(valid, C.NULL_COSTS["motion"] - C.robust_loss(z, 2.0), np.nan)
@@ -338,7 +339,7 @@ def _motion_llr(
     if cfg.turn_weight > 0 and pos.shape[1] > m:
         tt = np.full_like(heading, np.nan)
         tt[:, m:] = imf.wrap_angle(heading[:, m:] - heading[:, :-m])
-        ok = np.isfinite(tt) & (np.nan_to_num(speed - 1.25 * s_v) >= 0.5)
+        ok = np.isfinite(tt) & (np.nan_to_num(fast) >= 0.5)
         valid = ok[:, None] & np.isfinite(p_turn)[None]
         z = np.where(valid, imf.wrap_angle(tt[:, None] - p_turn[None]) / 0.5, 0.0)
         ll = np.where(valid, C.NULL_COSTS["turn"] - C.robust_loss(z, 2.0), np.nan)

@@ -26,8 +26,9 @@ def test_window_people_takes_the_majority_person() -> None:
     g_ids = np.r_[np.full(20, 7), np.full(10, 9)]
     left = np.r_[np.full(20, 80.0), np.full(10, 380.0)]
     tlwh = np.c_[left, np.full(30, 250.0), np.full(30, 40.0), np.full(30, 100.0)]
-    gt = SimpleNamespace(frames=g_frames, ids=g_ids, tlwh=tlwh, evaluated=np.ones(30, bool))
-    seq = SimpleNamespace(gt=gt)
+    gt = SimpleNamespace(frames=g_frames, ids=g_ids, tlwh=tlwh, consider=np.ones(30),
+                         classes=np.ones(30, np.int64))  # fmt: skip
+    seq = SimpleNamespace(gt=gt, info=SimpleNamespace(seq_length=20, frame_rate=10.0))
     a = _track(1, f, 100.0)  # on person 7
     b = _track(2, f, 400.0)  # on nobody for frames 1-10, then on person 9
     lab = mc.window_people(seq, [a, b], np.array([0, 10, 20]))

@@ -128,3 +128,18 @@ def test_experiments_association_real_cli(tmp_path):
     assert main(argv) == 0
     assert (out / "real_curve.png").stat().st_size > 1000
     assert "IDP against owner coverage" in (out / "real.md").read_text()
+
+
+def test_parse_overrides_reads_json_values_and_names_bad_pairs():
+    got = rt.parse_overrides(["paths.accept=0.9", "paths.motion_smooth=true", "x=abc"])
+    assert got == {"paths.accept": 0.9, "paths.motion_smooth": True, "x": "abc"}
+    with pytest.raises(ValueError, match="noequals"):
+        rt.parse_overrides(["a=1", "noequals"])
+
+
+def test_split_folders_of_a_built_corpus(tmp_path):
+    (tmp_path / "split.json").write_text("{}")
+    for n in (rt.TUNE[0], rt.TEST[0]):
+        (tmp_path / "uncalibrated-correlated" / n).mkdir(parents=True)
+    assert rt.split_folders(tmp_path, "tune") == [tmp_path / "uncalibrated-correlated" / rt.TUNE[0]]
+    assert rt.split_folders(tmp_path, "test") == [tmp_path / "uncalibrated-correlated" / rt.TEST[0]]

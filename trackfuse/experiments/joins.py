@@ -115,10 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.set:
         from trackfuse.experiments import realtraj as rt
 
-        bad = [kv for kv in args.set if "=" not in kv]
-        if bad:
-            ap.error(f"--set: expected KEY=VALUE, got {' '.join(bad)}")
-        over = {k: rt._parse_value(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+        try:
+            over = rt.parse_overrides(args.set)
+        except ValueError as e:
+            ap.error(f"--set: {e}")
         rows_todo = (("default", {}), (" ".join(args.set), over))
     if args.sequences:
         folders = list(args.sequences)
@@ -129,11 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     elif real:
         from trackfuse.experiments import realtraj as rt
 
-        if not (args.real / "split.json").is_file():
-            rt.build_corpus(args.real)
-        names = rt.TUNE if args.split == "tune" else rt.TEST
-        folders = [args.real / "uncalibrated-correlated" / n for n in names]
-        folders = [f for f in folders if f.is_dir()]
+        folders = rt.split_folders(args.real, args.split)
         scenes = f"real-trajectory {args.split} split, uncalibrated-correlated"
     else:
         seeds = parse_seeds(args.seeds)

@@ -6,7 +6,7 @@
 Tracks every sequence once (phones on, the defaults; `--real` as the association experiment
 does it: the phones' settings of `--uncalibrated-phones`, self-calibrated camera), labels
 every track window (`PathConfig.window_s`) with the ground-truth person most of its boxes
-match (IoU >= 0.5, one to one per frame), and computes the motion + turn evidence of
+match (the evaluation's CLEAR matching), and computes the motion + turn evidence of
 `association.phone_paths` (`_evidence`) under each row's settings. For every phone and window
 where its owner and at least one other labelled person are tracked, each (owner, other) pair
 is scored: the AUC is the share of pairs where the owner's evidence for the phone is the
@@ -34,11 +34,12 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
-from trackfuse.boxes import iou_matrix
+from trackfuse.boxes import layout_to_tlwh
 from trackfuse.io.atomic import atomic_write_text
-from trackfuse.types import Track
+from trackfuse.metrics.mot import clear_identity
+from trackfuse.metrics.preprocess import prepare_sequence
+from trackfuse.types import State, Track
 
 __all__ = ["ROWS", "main", "motion_auc", "window_people"]
 
@@ -52,40 +53,30 @@ ROWS: tuple[tuple[str, dict[str, object]], ...] = (
 )
 
 
-def _xyxy(tlwh: np.ndarray) -> np.ndarray:
-    return np.c_[tlwh[:, :2], tlwh[:, :2] + tlwh[:, 2:4]]
-
-
 def window_people(seq, tracks: Sequence[Track], edges: np.ndarray) -> np.ndarray:  # noqa: ANN001
     """(N, K) the ground-truth id most of each track's boxes in each window match (-1: none).
 
-    Per frame, the tracks' boxes and the evaluated gt boxes are matched one to one (maximum
-    IoU, at least 0.5); `edges` (K + 1,) are 0-based frame-row window edges."""
-    gt = seq.gt
-    rows: dict[int, list[tuple[int, int, np.ndarray]]] = {}
-    for n, t in enumerate(tracks):
-        c = t.layouts[:, :4]
-        tlwh = np.c_[c[:, 0] - c[:, 2] / 2, c[:, 1] - c[:, 3] / 2, c[:, 2], c[:, 3]]
-        for i, f in enumerate(t.frames.tolist()):
-            rows.setdefault(int(f), []).append((n, i, tlwh[i]))
-    label: dict[tuple[int, int], int] = {}
-    for f, items in rows.items():
-        m = gt.evaluated & (gt.frames == f)
-        if not m.any():
-            continue
-        s = iou_matrix(_xyxy(gt.tlwh[m]), _xyxy(np.array([x[2] for x in items])))
-        for a, b in zip(*linear_sum_assignment(-s), strict=True):
-            if s[a, b] >= 0.5:
-                label[(items[b][0], items[b][1])] = int(gt.ids[m][a])
+    The matching is the evaluation's CLEAR matching (`trackfuse.metrics.mot.clear_identity`
+    over the boxes tracks.txt would hold, out-of-view ones left out); `edges` (K + 1,) are
+    0-based frame-row window edges."""
+    gt, info = seq.gt, seq.info
+    rows = [(t, t.states != State.OUT_OF_VIEW) for t in tracks]
+    tr_f = np.concatenate([t.frames[k] for t, k in rows] + [np.zeros(0, np.int64)])
+    tr_i = np.concatenate([np.full(int(k.sum()), t.id) for t, k in rows] + [np.zeros(0, np.int64)])
+    tr_b = np.concatenate([layout_to_tlwh(t.layouts[k]) for t, k in rows] + [np.zeros((0, 4))])
+    ev = prepare_sequence(gt.frames, gt.ids, gt.tlwh, tr_f, tr_i, tr_b,
+                          num_frames=info.seq_length, frame_rate=info.frame_rate,
+                          gt_consider=gt.consider.astype(np.int64), gt_classes=gt.classes)  # fmt: skip
+    _, m = clear_identity(ev)
     out = np.full((len(tracks), len(edges) - 1), -1, dtype=np.int64)
-    for n, t in enumerate(tracks):
-        w = np.searchsorted(edges, t.frames - 1, side="right") - 1
-        for k in np.unique(w):
-            if not 0 <= k < out.shape[1]:
-                continue
-            got = [label[(n, i)] for i in np.nonzero(w == k)[0] if (n, i) in label]
-            if got:
-                out[n, k] = Counter(got).most_common(1)[0][0]
+    row_of = {t.id: n for n, t in enumerate(tracks)}
+    n = np.array([row_of[int(i)] for i in m.track_ids], dtype=np.int64)
+    k = np.searchsorted(edges, m.frames - 1, side="right") - 1
+    ok = (k >= 0) & (k < out.shape[1])
+    keys, cnt = np.unique(np.c_[n, k, m.gt_ids][ok], axis=0, return_counts=True)
+    # per (track, window) the most matched person: sort by count, the last write wins
+    order = np.argsort(cnt, kind="stable")
+    out[keys[order, 0], keys[order, 1]] = keys[order, 2]
     return out
 
 
@@ -170,10 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     if real:
         from trackfuse.experiments import realtraj as rt
 
-        if not (args.real / "split.json").is_file():
-            rt.build_corpus(args.real)
-        names = rt.TUNE if args.split == "tune" else rt.TEST
-        folders = [args.real / "uncalibrated-correlated" / n for n in names]
+        folders = rt.split_folders(args.real, args.split)
         scenes = f"real-trajectory {args.split} split, uncalibrated-correlated"
     else:
         folders = list(args.sequences)

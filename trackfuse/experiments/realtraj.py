@@ -587,6 +587,24 @@ def _parse_value(v: str) -> object:
         return v
 
 
+def parse_overrides(pairs: Sequence[str]) -> dict[str, object]:
+    """KEY=VALUE strings -> `matcher_overrides` keys and values (JSON where it parses,
+    else the string). Raises ValueError naming the pairs without "="."""
+    bad = [kv for kv in pairs if "=" not in kv]
+    if bad:
+        raise ValueError(f"expected KEY=VALUE, got {' '.join(bad)}")
+    return {k: _parse_value(v) for k, v in (kv.split("=", 1) for kv in pairs)}
+
+
+def split_folders(corpus: Path, split: str, model: str = "uncalibrated-correlated") -> list[Path]:
+    """The sequence folders of `split` ("tune" or "test") for one sensor model of a corpus,
+    building the corpus (every default model) there first when it is absent."""
+    if not (corpus / "split.json").is_file():
+        build_corpus(corpus)
+    names = TUNE if split == "tune" else TEST
+    return [f for f in (corpus / model / n for n in names) if f.is_dir()]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m trackfuse.experiments.realtraj", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
@@ -625,10 +643,12 @@ def main(argv: list[str] | None = None) -> int:
     if a.rescore:
         print(results_table(rescore(out, a.rescore)))
     if a.evaluate:
-        ov = dict(kv.split("=", 1) for kv in a.matcher)
+        try:
+            over = parse_overrides(a.matcher)
+        except ValueError as e:
+            p.error(f"--matcher: {e}")
         res = evaluate(out, a.evaluate, models=a.models, split=a.split,
-                       camera_only=not a.no_camera_only,
-                       overrides={k: _parse_value(v) for k, v in ov.items()},
+                       camera_only=not a.no_camera_only, overrides=over,
                        names=a.sequences, accepts=a.curve)  # fmt: skip
         print(results_table(res))
     return 0
