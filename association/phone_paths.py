@@ -34,12 +34,16 @@ hidden state that moves over the sequence in windows of `PathConfig.window_s` se
 Forward-backward gives, for every window, the posterior probability that each track carries
 the phone. A track takes the phone when the mean posterior over its observed windows is at
 least `PathConfig.accept` (abstention: two people walking together share the posterior and
-neither reaches it); raising `accept` trades owner coverage for identity precision (the
-IDP-vs-coverage curve of `trackfuse experiments association`). One phone is on at most one
-of two tracks seen at the same time (`overlap_s`).
+neither reaches it); raising `accept` trades owner coverage for identity precision. One phone
+is on at most one of two tracks seen at the same time (`overlap_s`). The pipeline's final
+labels are per window (`label_windows`, `PathConfig.label_windows`): a window's frames carry
+the phone whose posterior there is at least `window_accept`, on a track that leans to that
+phone overall (`window_track_accept`); `window_accept` is the operating point of the
+IDP-vs-coverage curve of `trackfuse experiments association`.
 
     post = phone_posteriors(tracks, tables, camera, frame_rate=fps)     # PhonePosterior
     got = assign_from_posteriors(tracks, post, config)                  # {track id: phone}
+    labelled = label_windows(tracks, post, config.window_accept)        # Track.phones per frame
 """
 
 from __future__ import annotations
@@ -59,7 +63,13 @@ from trackfuse.types import State, Track
 
 F64 = NDArray[np.float64]
 
-__all__ = ["PathConfig", "PhonePosterior", "assign_from_posteriors", "phone_posteriors"]
+__all__ = [
+    "PathConfig",
+    "PhonePosterior",
+    "assign_from_posteriors",
+    "label_windows",
+    "phone_posteriors",
+]
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 
@@ -127,6 +137,18 @@ class PathConfig(Config):
             before deciding. Off by default: on the nine simulated campus test scenes the cuts
             cost more switches than they fixed (IDSW 111 -> 124, HOTA 0.584 -> 0.557).
         split_accept, split_windows: `split_points`' accept and min_windows.
+        label_windows: label the frames of each window of a track with the phone whose
+            posterior there is at least `window_accept` (`label_windows`), instead of the
+            whole track with the phone `accept` gave it. A tracker's id swap inside a track
+            then takes the phone off the frames after it when the paths follow the phone
+            elsewhere, and a track the phone's path runs through for a while carries it there
+            only. Chosen on the tune splits (docs/phone-identity.md, "Window labels").
+        window_accept: least posterior of a window's phone for its frames to carry it
+            (> 0.5: one phone on at most one track per window). Raising it trades owner
+            coverage for identity precision, like `accept`.
+        window_track_accept: least mean posterior of that phone over the track's observed
+            windows for its windows to carry it: a wrong track the path passes through with
+            a short confident stretch stays unlabelled. 0 labels every confident window.
     """
 
     window_s: float = bounded(1.0, 0.05, 60.0, "window length, s")
@@ -158,6 +180,9 @@ class PathConfig(Config):
     join_veto: float = bounded(0.2, 0.0, 1.0, "least posterior for a greedy join")
     split_accept: float = bounded(0.8, 0.5, 1.0, "posterior that labels a window for cuts")
     split_windows: int = bounded(3, 1, 10**6, "least windows on each side of a cut", integer=True)
+    label_windows: bool = True
+    window_accept: float = bounded(0.95, 0.5, 1.0, "least window posterior for a label")
+    window_track_accept: float = bounded(0.5, 0.0, 1.0, "least track posterior for a label")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -604,6 +629,48 @@ def assign_from_posteriors(
             continue
         taken.setdefault(j, []).append(tid)
         out[tid] = posterior.phone_ids[j]
+    return out
+
+
+def label_windows(
+    tracks: Sequence[Track],
+    posterior: PhonePosterior,
+    accept: float = 0.95,
+    track_accept: float = 0.5,
+) -> list[Track]:
+    """`tracks` with a phone per frame (`Track.phones`): a frame in window k of track n
+    carries phone j when posterior.post[j, k, n] >= `accept` (> 0.5, so one phone is on at
+    most one track per window) and j's mean posterior over the track's observed windows
+    (`PhonePosterior.track_scores`) is at least `track_accept`, else none. Frames of every
+    window count, observed or not: a gap the path stays on the track through keeps the
+    phone. Each track's `phone_id` becomes
+    its most frequent label (None without one); `phones` is None where every frame carries
+    it. Tracks not in the posterior are returned unchanged."""
+    if not 0.5 < accept <= 1.0:
+        raise ValueError(f"label_windows: accept must be in (0.5, 1], got {accept}")
+    row = {int(t): i for i, t in enumerate(posterior.track_ids)}
+    names = np.array(posterior.phone_ids + [""], dtype=object)
+    post = posterior.post  # (P, K, N + 1)
+    whole = posterior.track_scores()  # (N, P)
+    n_win = post.shape[1]
+    out: list[Track] = []
+    for t in tracks:
+        n = row.get(t.id)
+        if n is None or n_win == 0 or len(t) == 0:
+            out.append(t)
+            continue
+        k = np.clip(np.searchsorted(posterior.windows, t.frames - 1, side="right") - 1, 0,
+                    n_win - 1)  # fmt: skip
+        pk = post[:, k, n] if len(names) > 1 else np.zeros((0, len(k)))  # (P, F)
+        j = pk.argmax(axis=0) if len(pk) else np.zeros(len(k), np.int64)
+        ok = (pk.max(axis=0) >= accept) if len(pk) else np.zeros(len(k), bool)
+        if len(pk):
+            ok &= whole[n, j] >= track_accept
+        lab = names[np.where(ok, j, len(names) - 1)]
+        named, counts = np.unique(lab[ok], return_counts=True)
+        phone = str(named[np.argmax(counts)]) if len(named) else None
+        same = bool((lab == (phone or "")).all())
+        out.append(replace(t, phone_id=phone, phones=None if same else lab))
     return out
 
 

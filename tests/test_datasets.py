@@ -194,6 +194,24 @@ def test_tracks_round_trip(tmp_path: Path) -> None:
     assert len(f) == 6 and 5 not in f
 
 
+def test_tracks_per_frame_phones_round_trip(tmp_path: Path) -> None:
+    """A track whose frames carry different phones (window labels) writes them per row and
+    reads them back; its phone_id is the most frequent one."""
+    t = _track(7, None, 100.0)
+    t = Track(t.id, t.frames, t.layouts, t.scores, t.states, t.sources, "b",
+              phones=np.array(["a", "b", "b", ""], dtype=object))  # fmt: skip
+    _, csv = ds.write_tracks(tmp_path / "out", [t, _track(2, "c", 300.0)], (640, 480))
+    assert [ln.rsplit(",", 1)[1] for ln in csv.read_text().splitlines()[1:]] == [
+        "c", "a", "c", "b", "c", "b", "c", "",
+    ]  # fmt: skip
+    back = {x.id: x for x in ds.read_tracks_csv(csv)}
+    assert back[7].phone_id == "b"
+    assert back[7].phone_rows().tolist() == ["a", "b", "b", ""]
+    assert back[2].phone_id == "c" and back[2].phones is None
+    with pytest.raises(ValueError, match="phones must have shape"):
+        Track(1, t.frames, t.layouts, t.scores, t.states, t.sources, phones=np.array(["a"]))
+
+
 def test_tracks_empty(tmp_path: Path) -> None:
     txt, csv = ds.write_tracks(tmp_path, [], (10, 10))
     assert txt.read_text() == "" and ds.read_tracks_csv(csv) == []

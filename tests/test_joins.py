@@ -206,3 +206,25 @@ def test_joins_experiment_table_and_arguments(tmp_path, capsys) -> None:
     with pytest.raises(SystemExit):
         J.main(["--out", str(tmp_path), "--sequences", str(tmp_path)])
     assert "no gt/gt.txt" in capsys.readouterr().err
+
+
+def test_joins_experiment_rows_from_repeated_set(tmp_path) -> None:
+    """`--set` repeated: the defaults plus one row per --set, each in its own folder; the
+    phone labels' rule changes the identity figures, not the tracking."""
+    import json
+
+    from trackfuse.experiments import joins as J
+    from trackfuse.experiments.outofview import scene_folder
+
+    _, folder = scene_folder(tmp_path / "w", "campus", 1000000, 200)
+    out = tmp_path / "out"
+    assert J.main(["--out", str(out), "--sequences", str(folder),
+                   "--set", "paths.label_windows=false",
+                   "--set", "paths.window_track_accept=0"]) == 0  # fmt: skip
+    rows = json.loads((out / "joins.json").read_text())["rows"]
+    assert list(rows) == ["default", "paths.label_windows=false", "paths.window_track_accept=0"]
+    assert {
+        (out / d / folder.name / "tracks.txt").is_file() for d in ("default", "set", "set-2")
+    } == {True}
+    a, b = rows["default"], rows["paths.label_windows=false"]
+    assert a["HOTA"] == b["HOTA"] and a["IDSW"] == b["IDSW"]

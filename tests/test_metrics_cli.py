@@ -133,3 +133,22 @@ def test_evaluate_cli_det_override_and_no_det(tmp_path):
     m = json.loads(out_json.read_text())["sequences"]["SEQ-A"]
     assert m["occluded_recall"] is None and m["occluded_iou_long"] is None
     assert main([*args, "--det", str(full), str(full)]) == 1  # one per sequence
+
+
+def test_abstaining_on_a_whole_sequence_counts_its_owners_as_uncovered(tmp_path):
+    """`evaluate_folder(all_owners=True)`: a run whose tracks.csv carries no phone still has
+    identity counts (its owners' frames, none covered), so `combine` pools them; by default
+    (a camera-only run) there are none."""
+    from trackfuse.metrics.evaluate import combine, evaluate_folder
+
+    a, b = _write_seq(tmp_path, "SEQ-A"), _write_seq(tmp_path, "SEQ-B")
+    _write_tracks(tmp_path / "ta", phones=True)
+    _write_tracks(tmp_path / "tb", phones=False)
+    assert evaluate_folder(b, tmp_path / "tb").identity is None
+    got = evaluate_folder(b, tmp_path / "tb", all_owners=True).identity
+    assert got is not None and got.assigned == 0 and got.owner_frames > 0
+    assert got.owner_frames_correct == 0
+    one = evaluate_folder(a, tmp_path / "ta").metrics()["owner_phone_recall"]
+    both = combine([evaluate_folder(a, tmp_path / "ta", all_owners=True),
+                    evaluate_folder(b, tmp_path / "tb", all_owners=True)]).metrics()  # fmt: skip
+    assert both["owner_phone_recall"] == pytest.approx(one / 2)

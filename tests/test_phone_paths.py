@@ -195,3 +195,64 @@ def test_standing_far_person_keeps_its_standing_phone(fps: float) -> None:
     assert plain[0].sum() - plain[1].sum() < gap / 1.25
     assert new[0].sum() > new[1].sum() + 10.0
     assert new[0].sum() > raw[0].sum()
+
+
+def test_window_labels_follow_a_swap_inside_a_track() -> None:
+    """The tracker swapped two people two thirds of the way in (no cut). With window labels
+    the phone is on track 1 up to the swap and off after it; the track-wide rule (mean
+    posterior 0.8) gives it to neither track; without the track gate track 2's last third
+    carries it too."""
+    fps = 10.0
+    t, r, _ = people(fps, 45.0)
+    n = len(t)
+    f = np.arange(1, n + 1)
+    cut = 2 * n // 3
+    trs = [track(1, f, np.r_[r[0, :cut], r[1, cut:]]), track(2, f, np.r_[r[1, :cut], r[0, cut:]])]
+    post = pp.phone_posteriors(trs, tables(fps, n, {"p0": r[0] + 1.5}), CAM, frame_rate=fps)
+    assert pp.assign_from_posteriors(trs, post, frame_rate=fps) == {}
+    owner = np.r_[np.ones(cut, bool), np.zeros(n - cut, bool)]  # track 1 is person 0 first
+    for gate in (0.5, 0.0):
+        out = {x.id: x for x in pp.label_windows(trs, post, accept=0.9, track_accept=gate)}
+        on_a, on_b = out[1].phone_rows() == "p0", out[2].phone_rows() == "p0"
+        assert not (on_a & on_b).any()  # one phone, one track per window
+        right = (on_a & owner).sum() + (on_b & ~owner).sum()
+        assert right >= 0.95 * (on_a.sum() + on_b.sum())  # right where it labels
+        assert (on_a & owner).sum() >= 0.8 * cut and out[1].phones is not None
+        assert on_b.any() == (gate == 0.0)  # track 2 leans the other way: gated off
+
+
+def three_people_one_phone(fps: float = 10.0) -> tuple[list[Track], pp.PhonePosterior, int]:
+    """Three people 30 s, phone p1 on person 1 (2 m offset): (tracks, posterior, frames)."""
+    t, r, noise = people(fps, 30.0)
+    n = len(t)
+    f = np.arange(1, n + 1)
+    trs = [track(i + 1, f, r[i] + 0.1 * noise[i]) for i in range(3)]
+    post = pp.phone_posteriors(trs, tables(fps, n, {"p1": r[1] + 2.0}), CAM, frame_rate=fps)
+    return trs, post, n
+
+
+def test_window_labels_uniform_track_and_bounds() -> None:
+    fps = 10.0
+    trs, post, n = three_people_one_phone(fps)
+    post.post[0, :, 1] = 1.0  # track 2 sure everywhere
+    post.post[0, :, [0, 2, 3]] = 0.0
+    out = {x.id: x for x in pp.label_windows(trs, post, accept=0.9)}
+    assert out[2].phone_id == "p1" and out[2].phones is None  # uniform: no per-frame array
+    assert out[1].phone_id is None and (out[1].phone_rows() == "").all()
+    with pytest.raises(ValueError, match="accept"):
+        pp.label_windows(trs, post, accept=0.5)
+    assert pp.PathConfig().label_windows and pp.PathConfig().window_accept > 0.5
+
+
+def test_window_labels_need_the_track_to_lean_to_the_phone() -> None:
+    """A short confident stretch on a track the phone's path mostly avoids is not labelled
+    with `track_accept` 0.5, and is with 0."""
+    fps = 10.0
+    trs, post, n = three_people_one_phone(fps)
+    post.post[0] = 0.0
+    post.post[0, :, 1] = 1.0  # the phone is on track 2 ...
+    post.post[0, :3, 1], post.post[0, :3, 0] = 0.0, 1.0  # ... but on track 1 for 3 windows
+    lean = {x.id: x for x in pp.label_windows(trs, post, accept=0.9, track_accept=0.5)}
+    assert lean[1].phone_id is None and (lean[2].phone_rows() != "").sum() > 0.8 * n
+    loose = {x.id: x for x in pp.label_windows(trs, post, accept=0.9, track_accept=0.0)}
+    assert loose[1].phone_id == "p1" and (loose[1].phone_rows() == "p1").sum() == 3 * fps

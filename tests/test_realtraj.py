@@ -38,6 +38,13 @@ def test_build_one_sequence(tmp_path):
     assert len(a.wifi.t) > 0
     # same truth, different FTM: the uncalibrated phones range longer
     assert np.median(b.wifi.ftm_range) > np.median(a.wifi.ftm_range) + 1.0
+    # a model's phones do not depend on which other models were built beside it
+    alone = rt.build_sequence("TUD-Stadtmitte", tmp_path / "alone",
+                              models=("uncalibrated-correlated",))["uncalibrated-correlated"]  # fmt: skip
+    for name in ("wifi.csv", "imu.csv"):
+        assert (alone / "phones" / name).read_bytes() == (
+            out["uncalibrated-correlated"] / "phones" / name
+        ).read_bytes()
 
 
 def test_path_overrides_restore():
@@ -56,10 +63,11 @@ def test_curve_end_to_end(tmp_path):
     out = rt.build_sequence("TUD-Stadtmitte", tmp_path / "c", models=("uncalibrated-correlated",))
     seq_dir = out["uncalibrated-correlated"]
     with rt.matcher_overrides(rt.REAL_MATCHER):
-        main, curve = rt.curve_one(seq_dir, tmp_path / "run", (0.5, 0.99))
+        main, curve = rt.curve_one(seq_dir, tmp_path / "run", (0.6, 0.99))
+    assert rt.curve_knob() == ("paths.window_accept", 0.95)  # the window labels' operating point
     assert (tmp_path / "run" / "tracks.txt").is_file()
-    assert (tmp_path / "run" / "accept-0.5" / "tracks.txt").is_file()
-    lo, hi = curve[0.5], curve[0.99]
+    assert (tmp_path / "run" / "accept-0.6" / "tracks.txt").is_file()
+    lo, hi = curve[0.6], curve[0.99]
     assert lo["phone_assigned_track_frames"] >= hi.get("phone_assigned_track_frames", 0)
     assert lo["owner_phone_recall"] >= np.nan_to_num(hi.get("owner_phone_recall", 0.0))
     assert 0.0 <= main["owner_phone_recall_tracked"] <= 1.0

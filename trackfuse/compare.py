@@ -78,7 +78,7 @@ def _track_arrays(tracks: list[Track], image_size: tuple[float, float]) -> tuple
     frames = np.concatenate([t.frames for t in tracks])
     ids = np.concatenate([np.full(len(t), t.id, np.int64) for t in tracks])
     lay = np.concatenate([t.layouts for t in tracks])
-    phone = np.concatenate([np.full(len(t), t.phone_id or "", dtype=object) for t in tracks])
+    phone = np.concatenate([t.phone_rows() for t in tracks])
     keep = bx.inside_image(bx.layout_to_xyxy(lay), *image_size)
     return frames[keep], ids[keep], bx.layout_to_tlwh(lay[keep]), phone[keep]
 

@@ -564,7 +564,7 @@ def _rows_at(tracks: list[Track], frame: int) -> tuple[NDArray, ...]:
         np.array([t.layouts[j] for t, j in picked], np.float64).reshape(-1, 5),
         np.array([t.states[j] for t, j in picked], np.int8),
         np.array([t.sources[j] for t, j in picked], np.int8),
-        np.array([t.phone_id or "" for t, _ in picked], dtype=object),
+        np.array([t.phone_rows()[j] for t, j in picked], dtype=object),
         np.array(sp, np.float64).reshape(-1, 5),
     )
 
@@ -607,7 +607,7 @@ def frame_rows(tracks: list[Track]) -> dict[int, tuple[NDArray, ...]]:
     lay = np.concatenate([t.layouts for t in tracks])
     state = np.concatenate([t.states for t in tracks])
     source = np.concatenate([t.sources for t in tracks])
-    phone = np.concatenate([np.full(len(t), t.phone_id or "", dtype=object) for t in tracks])
+    phone = np.concatenate([t.phone_rows() for t in tracks])
     spread = np.concatenate(
         [t.spread if t.spread is not None else np.full((len(t), 5), np.nan) for t in tracks]
     )

@@ -135,7 +135,9 @@ class PipelineConfig:
             (docs/phone-identity.md, docs/results.md): the paths raise the phone IDP and
             abstain more; joining by scores keeps the switches the scores' joins save (nine
             simulated campus scenes: IDSW 97 hybrid and scores, 111 paths; IDP 0.895, 0.782,
-            0.829).
+            0.829). With "hybrid" and "paths" the final labels are per window
+            (`PathConfig.label_windows`): each frame carries the phone the paths put on its
+            window, so a track's phone may change along it (`Track.phones`).
         stitch_max_gap_s: longest gap (seconds) stitching bridges (the filler fills only what
             its own max_gap_s allows; a longer gap joins the ids and stays empty).
         stitch_by_motion: offline (`finish`, after the phone stitching), join fragments of
@@ -806,7 +808,27 @@ class Pipeline:
             out = self._stitch(out)
         if offline and method == "hybrid":
             out = self._offline_phones(out, "paths", tables)  # joins by scores, labels by paths
+        if offline and method != "scores":
+            out = self._window_labels(out, tables)
         return out
+
+    def _window_labels(self, tracks: list[Track], tables: Any) -> list[Track]:  # noqa: ANN401
+        """Each window's frames carry the phone the paths put there
+        (`PathConfig.label_windows`, `phone_paths.label_windows`); the posterior of the last
+        "paths" pass when it was computed on these tracks, else a fresh one."""
+        from trackfuse.association import phone_paths as pp
+
+        pcfg = pp.PathConfig()
+        if not pcfg.label_windows:
+            return tracks
+        post = self.phone_posterior
+        if post is None or post.track_ids.tolist() != [t.id for t in tracks]:
+            post = pp.phone_posteriors(
+                tracks, tables, self.matcher.camera, frame_rate=self.matcher.frame_rate,
+                config=pcfg, receiver_height_m=self.matcher.config.receiver_height_m,
+            )  # fmt: skip
+            self.phone_posterior = post
+        return pp.label_windows(tracks, post, pcfg.window_accept, pcfg.window_track_accept)
 
     def _stitch(self, tracks: list[Track]) -> list[Track]:
         """Offline joins (`trackfuse.stitch`): by phone, then by motion; each pass fills the

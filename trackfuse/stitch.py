@@ -469,6 +469,7 @@ def track_rows(track: Track, keep: NDArray[np.bool_]) -> Track:
         states=track.states[keep],
         sources=track.sources[keep],
         spread=None if track.spread is None else track.spread[keep],
+        phones=None if track.phones is None else track.phones[keep],
     )
 
 

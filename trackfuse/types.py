@@ -332,6 +332,10 @@ class Track:
         sources: (F,) int8 `Source` codes.
         phone_id: the phone matched to this track, or None.
         spread: optional (F, 5) per-frame standard deviation of a predicted layout.
+        phones: optional (F,) str, the phone of each frame ("" none), where it varies along
+            the track (`Pipeline.finish` labels each window of a track with the phone the
+            phone paths put there, `association.phone_paths.label_windows`); None: every
+            frame carries `phone_id`. `phone_rows()` gives the per-frame ids either way.
     """
 
     id: int
@@ -342,6 +346,7 @@ class Track:
     sources: NDArray[np.int8]
     phone_id: str | None = None
     spread: NDArray[np.float64] | None = None
+    phones: NDArray[np.object_] | None = None
 
     def __post_init__(self) -> None:
         self.frames = np.asarray(self.frames, dtype=np.int64).reshape(-1)
@@ -360,6 +365,17 @@ class Track:
             raise ValueError(f"Track {self.id}: unknown source codes {np.unique(self.sources)}")
         if self.spread is not None:
             self.spread = _float_array("Track.spread", self.spread, (5,), f)
+        if self.phones is not None:
+            ph = np.asarray(self.phones, dtype=object).reshape(-1)
+            if len(ph) != f:
+                raise ValueError(f"Track {self.id}: phones must have shape ({f},), got {ph.shape}")
+            self.phones = np.array(["" if p is None else str(p) for p in ph], dtype=object)
+
+    def phone_rows(self) -> NDArray[np.object_]:
+        """(F,) the phone id of every frame ("" where none): `phones`, else `phone_id`."""
+        if self.phones is not None:
+            return self.phones
+        return np.full(len(self.frames), self.phone_id or "", dtype=object)
 
     def __len__(self) -> int:
         return len(self.frames)

@@ -3,7 +3,7 @@
     python -m trackfuse.experiments.joins --out DIR [--seeds 2000010-2000014] [--tune]
     python -m trackfuse.experiments.joins --out DIR --real CORPUS [--split test|tune]
     python -m trackfuse.experiments.joins --out DIR --sequences SEQ...   # any sequence folders
-    python -m trackfuse.experiments.joins --out DIR ... --set KEY=VALUE...  # defaults vs one change
+    python -m trackfuse.experiments.joins --out DIR ... --set KEY=VALUE... [--set ...]  # defaults vs changes
 
 Tracks every scene with `trackfuse.run.track_sequence` (phones on, the defaults) once per row
 and scores each join the run logged (joins.json: the phone matcher's online
@@ -62,7 +62,7 @@ def run_row(
             o = out / f.name
             track_sequence(f, o, detector="file", progress=False,
                            calibrate=rt.CALIBRATE if real else "off")  # fmt: skip
-            parts.append(evaluate_folder(f, o))
+            parts.append(evaluate_folder(f, o, all_owners=True))  # abstaining counts
     return combine(parts).metrics()
 
 
@@ -106,20 +106,23 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --real: its split (default test)")  # fmt: skip
     ap.add_argument("--sequences", type=Path, nargs="+", default=None, metavar="SEQ",
                     help="sequence folders (gt/, phones/) instead of simulated scenes")  # fmt: skip
-    ap.add_argument("--set", nargs="+", default=None, metavar="KEY=VALUE",
+    ap.add_argument("--set", nargs="+", action="append", default=None, metavar="KEY=VALUE",
                     help="run the defaults and one row with these overrides instead of ROWS "
-                    "(`realtraj.matcher_overrides` keys, e.g. paths.motion_weight=0.05)")  # fmt: skip
+                    "(`realtraj.matcher_overrides` keys, e.g. paths.motion_weight=0.05); "
+                    "repeat --set for more rows")  # fmt: skip
     args = ap.parse_args(argv)
     real = args.real is not None
     rows_todo = ROWS
     if args.set:
         from trackfuse.experiments import realtraj as rt
 
-        try:
-            over = rt.parse_overrides(args.set)
-        except ValueError as e:
-            ap.error(f"--set: {e}")
-        rows_todo = (("default", {}), (" ".join(args.set), over))
+        todo: list[tuple[str, dict[str, object]]] = [("default", {})]
+        for pairs in args.set:
+            try:
+                todo.append((" ".join(pairs), rt.parse_overrides(pairs)))
+            except ValueError as e:
+                ap.error(f"--set: {e}")
+        rows_todo = tuple(todo)
     if args.sequences:
         folders = list(args.sequences)
         missing = [str(f) for f in folders if not (f / "gt" / "gt.txt").is_file()]
@@ -146,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = {}
     for i, (name, over) in enumerate(rows_todo):
         t0 = time.perf_counter()
-        sub = ("default", "set")[i] if args.set else name
+        sub = ("default" if i == 0 else "set" if i == 1 else f"set-{i}") if args.set else name
         rows[name] = run_row(folders, args.out / sub, over, real=real)
         print(f"{name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     command = "python -m trackfuse.experiments.joins " + " ".join(

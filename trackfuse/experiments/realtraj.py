@@ -209,8 +209,13 @@ def build_sequence(
     )
     out_info = ds.SeqInfo(name, info.frame_rate, info.seq_length, w, h)
     cfgs = {**FTM_MODELS, **(ftm_configs or {})}
+    # each model's FTM error is seeded by the model's place in `cfgs` (`FTM_MODELS` first), not
+    # by its place in `models`: a corpus built with one model equals that model's folder of a
+    # corpus built with all of them
+    index = {m: i for i, m in enumerate(cfgs)}
     written: dict[str, Path] = {}
-    for mi, model in enumerate(models):
+    for model in models:
+        mi = index[model]
         phones = {}
         for pid, sig in base.items():
             gid = int(pid.split("_")[1])
@@ -334,8 +339,20 @@ CALIBRATE = "auto"  # the tracker's self-calibration (`--calibrate`)
 REAL_MATCHER: dict[str, object] = {
     k: list(v) if isinstance(v, tuple) else v for k, v in UNCALIBRATED_PHONES.items()
 }
-#: the IDP-vs-coverage curve's PathConfig.accept values (the default 0.8 is the main run)
-CURVE_ACCEPTS: tuple[float, ...] = (0.5, 0.7, 0.9, 0.95)
+#: the IDP-vs-coverage curve's values of the operating point (`curve_knob`; the default,
+#: PathConfig.window_accept 0.95, is the main run)
+CURVE_ACCEPTS: tuple[float, ...] = (0.6, 0.8, 0.9, 0.97, 0.99)
+
+
+def curve_knob() -> tuple[str, float]:
+    """(override key, default value) of the curve's operating point: PathConfig's
+    `window_accept` with window labels (the default), else its track-wide `accept`."""
+    from trackfuse.association.phone_paths import PathConfig
+
+    cfg = PathConfig()
+    if cfg.label_windows:
+        return "paths.window_accept", cfg.window_accept
+    return "paths.accept", cfg.accept
 
 
 def run_one(seq_dir: Path, out_dir: Path, *, phones: bool = True) -> dict[str, float]:
@@ -355,7 +372,7 @@ def curve_one(
     seq_dir: Path, out_dir: Path, accepts: Sequence[float]
 ) -> tuple[dict[str, float], dict[float, dict[str, float]]]:
     """Track one sequence end to end with phones once, then re-decide the phones (and the
-    stitching) at each `PathConfig.accept` in `accepts` (`Pipeline.finish` again); returns
+    stitching) at each value in `accepts` of `curve_knob()` (`Pipeline.finish` again); returns
     (the default operating point's metrics, {accept: metrics}). Outputs go to out_dir (the
     default) and out_dir/accept-A/."""
     from trackfuse.io.datasets import Sequence as Seq
@@ -373,8 +390,9 @@ def curve_one(
         res = score_one(seq_dir, out_dir)
         res["seconds"] = time.perf_counter() - t0
         curve: dict[float, dict[str, float]] = {}
+        knob, _ = curve_knob()
         for a in accepts:
-            with matcher_overrides({"paths.accept": float(a)}):
+            with matcher_overrides({knob: float(a)}):
                 tr = pipe.finish()
             d = out_dir / f"accept-{a:g}"
             write_tracks(d, tr, seq.info.image_size)
@@ -414,7 +432,7 @@ def evaluate(
 ) -> dict:
     """Track and evaluate `split` ("tune", "test" or "all") of a built corpus; write
     RUN/results.json and RUN/results.md and return the results. With `accepts`, also the
-    IDP-vs-coverage curve over those `PathConfig.accept` values (results["curves"])."""
+    IDP-vs-coverage curve over those values of `curve_knob()` (results["curves"])."""
     corpus, run = Path(corpus), Path(run)
     sel = names or {"tune": TUNE, "test": TEST, "all": tuple(SEQUENCES)}[split]
     results: dict = {"split": split, "overrides": dict(overrides or {}), "models": {}}
@@ -524,7 +542,8 @@ def results_table(results: Mapping) -> str:
             )
     for model, per_seq in results.get("curves", {}).items():
         lines += ["", f"IDP against owner coverage, {model} (pooled over the split; "
-                  "PathConfig.accept from high coverage to high precision):", "",
+                  f"PathConfig.{curve_knob()[0].split('.')[1]} from high coverage to high "
+                  "precision):", "",
                   "| accept | phone IDP | owner coverage | of tracked owner frames | "
                   "min IDP over sequences |", "|---:|---:|---:|---:|---:|"]  # fmt: skip
         for a, s in curve_summary(per_seq).items():
@@ -543,17 +562,15 @@ def curve_summary(per_seq: Mapping[str, Mapping[str, Mapping[str, float]]]) -> d
 def plot_curves(
     results: Mapping, path: str | Path, *, target: tuple[float, float] = (0.6, 0.85)
 ) -> Path:
-    """IDP against owner coverage (one line per sensor model, PathConfig.accept at each
+    """IDP against owner coverage (one line per sensor model, `curve_knob()`'s value at each
     point; the default operating point filled) with the target corner; PNG at `path`."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from trackfuse.association.phone_paths import PathConfig
-
     fig, ax = plt.subplots(figsize=(5.2, 4.0))
-    default = PathConfig().accept
+    _, default = curve_knob()
     for model, per_seq in results.get("curves", {}).items():
         cs = curve_summary(per_seq)
         main = summarize(results["models"][model])
@@ -631,7 +648,8 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=[],
         metavar="ACCEPT",
-        help="also the IDP-vs-coverage curve at these PathConfig.accept values",
+        help="also the IDP-vs-coverage curve at these values of the operating point "
+        "(PathConfig.window_accept, or accept when label_windows is off)",
     )
     a = p.parse_args(argv)
     out = Path(a.out)

@@ -793,7 +793,7 @@ def write_tracks(
         scores = np.concatenate([t.scores for t in tracks])
         state = np.concatenate([t.states for t in tracks])
         source = np.concatenate([t.sources for t in tracks])
-        phone = np.concatenate([np.full(len(t), t.phone_id or "", dtype=object) for t in tracks])
+        phone = np.concatenate([t.phone_rows() for t in tracks])
     else:
         ids = frames = np.zeros(0, np.int64)
         layouts, scores = np.zeros((0, 5)), np.zeros(0)
@@ -932,11 +932,12 @@ def read_tracks_csv(path: str | Path) -> list[Track]:
     for tid in np.unique(tids):
         rows = np.flatnonzero(tids == tid)
         rows = rows[np.argsort(frames[rows], kind="stable")]
-        ph = np.unique(phones[rows])
-        if len(ph) > 1:
-            raise ValueError(
-                f"{p}:{line_no[rows[0]]}: track {tid} has several phone ids {ph.tolist()[:4]}"
-            )
+        mine = phones[rows]
+        # the track's phone: its most frequent non-empty id; the per-frame ids are kept
+        # where they vary along the track (`Track.phones`)
+        named, counts = np.unique(mine[mine != ""], return_counts=True)
+        phone_id = str(named[np.argmax(counts)]) if len(named) else None
+        per_frame = None if (mine == (phone_id or "")).all() else mine.astype(object)
         if len(rows) > 1 and (np.diff(frames[rows]) == 0).any():
             k = int(np.flatnonzero(np.diff(frames[rows]) == 0)[0])
             raise ValueError(
@@ -944,9 +945,8 @@ def read_tracks_csv(path: str | Path) -> list[Track]:
             )
         r = rows
         try:
-            track = Track(
-                int(tid), frames[r], layouts[r], scores[r], state[r], source[r], ph[0] or None
-            )
+            track = Track(int(tid), frames[r], layouts[r], scores[r], state[r], source[r],
+                          phone_id, phones=per_frame)  # fmt: skip
         except ValueError as exc:
             raise ValueError(f"{p}:{line_no[r[0]]}: {one_line(exc)}") from None
         tracks.append(track)

@@ -219,12 +219,17 @@ def evaluate_folder(
     benchmark: str = "auto",
     occluded_iou_threshold: float = 0.5,
     long_gap_s: float = 1.0,
+    all_owners: bool = False,
 ) -> SequenceEvaluation:
     """Evaluate `tracks` (a tracks.txt, or a folder holding tracks.txt and optionally
     tracks.csv) against the sequence folder `seq_dir` (seqinfo.ini, gt/gt.txt required;
     det/det.txt, or the det.txt file `det`, enables the occlusion metrics; phones/owners.csv
     plus phone ids in tracks.csv enable the identity metrics; joins.json beside tracks.txt
-    the join precision, `trackfuse.metrics.joins`).
+    the join precision, `trackfuse.metrics.joins`). `all_owners`: the identity metrics
+    even when no track carries a phone (a phones-on run that abstained on the whole
+    sequence: its owners' frames count as uncovered in `combine`'s pooled coverage, instead
+    of the sequence being left out); by default such a tracks.csv (a camera-only run) has
+    none.
 
     Raises:
         FileNotFoundError: no gt/gt.txt or no tracks.txt.
@@ -244,14 +249,11 @@ def evaluate_folder(
     csv = txt.with_name("tracks.csv")
     if seq.owners and csv.is_file():
         tracks_list = read_tracks_csv(csv)
-        with_phone = [t for t in tracks_list if t.phone_id]
-        if with_phone:
+        if tracks_list and (all_owners or any(t.phone_id for t in tracks_list)):
             phone_rows = (
                 np.concatenate([t.frames for t in tracks_list]),
                 np.concatenate([np.full(len(t), t.id) for t in tracks_list]),
-                np.concatenate(
-                    [np.full(len(t), t.phone_id or "", dtype=object) for t in tracks_list]
-                ),
+                np.concatenate([t.phone_rows() for t in tracks_list]),
             )
     gt = seq.gt
     if det is not None:
