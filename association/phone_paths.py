@@ -35,7 +35,8 @@ Forward-backward gives, for every window, the posterior probability that each tr
 the phone. A track takes the phone when the mean posterior over its observed windows is at
 least `PathConfig.accept` (abstention: two people walking together share the posterior and
 neither reaches it); raising `accept` trades owner coverage for identity precision. One phone
-is on at most one of two tracks seen at the same time (`overlap_s`). The pipeline's final
+is on at most one of two tracks seen at the same time (`overlap_s`) by this track-wide rule,
+and on at most one track per window by the window labels. The pipeline's final per-frame
 labels are per window (`label_windows`, `PathConfig.label_windows`): a window's frames carry
 the phone whose posterior there is at least `window_accept`, on a track that leans to that
 phone overall (`window_track_accept`); `window_accept` is the operating point of the
@@ -643,9 +644,9 @@ def label_windows(
     most one track per window) and j's mean posterior over the track's observed windows
     (`PhonePosterior.track_scores`) is at least `track_accept`, else none. Frames of every
     window count, observed or not: a gap the path stays on the track through keeps the
-    phone. Each track's `phone_id` becomes
-    its most frequent label (None without one); `phones` is None where every frame carries
-    it. Tracks not in the posterior are returned unchanged."""
+    phone. `phone_id` is left as it is (the track-wide decision, which the joins and the
+    heading calibration use); `phones` is None where every frame carries `phone_id`. Tracks
+    not in the posterior are returned unchanged."""
     if not 0.5 < accept <= 1.0:
         raise ValueError(f"label_windows: accept must be in (0.5, 1], got {accept}")
     row = {int(t): i for i, t in enumerate(posterior.track_ids)}
@@ -667,10 +668,8 @@ def label_windows(
         if len(pk):
             ok &= whole[n, j] >= track_accept
         lab = names[np.where(ok, j, len(names) - 1)]
-        named, counts = np.unique(lab[ok], return_counts=True)
-        phone = str(named[np.argmax(counts)]) if len(named) else None
-        same = bool((lab == (phone or "")).all())
-        out.append(replace(t, phone_id=phone, phones=None if same else lab))
+        same = bool((lab == (t.phone_id or "")).all())
+        out.append(replace(t, phones=None if same else lab))
     return out
 
 

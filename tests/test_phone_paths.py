@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -236,9 +238,13 @@ def test_window_labels_uniform_track_and_bounds() -> None:
     trs, post, n = three_people_one_phone(fps)
     post.post[0, :, 1] = 1.0  # track 2 sure everywhere
     post.post[0, :, [0, 2, 3]] = 0.0
-    out = {x.id: x for x in pp.label_windows(trs, post, accept=0.9)}
+    whole = [replace(x, phone_id="p1") if x.id == 2 else x for x in trs]  # track-wide rule's
+    out = {x.id: x for x in pp.label_windows(whole, post, accept=0.9)}
     assert out[2].phone_id == "p1" and out[2].phones is None  # uniform: no per-frame array
     assert out[1].phone_id is None and (out[1].phone_rows() == "").all()
+    # the track-wide phone_id is kept; the frames say where the phone is
+    bare = {x.id: x for x in pp.label_windows(trs, post, accept=0.9)}
+    assert bare[2].phone_id is None and (bare[2].phone_rows() == "p1").all()
     with pytest.raises(ValueError, match="accept"):
         pp.label_windows(trs, post, accept=0.5)
     assert pp.PathConfig().label_windows and pp.PathConfig().window_accept > 0.5
@@ -253,6 +259,6 @@ def test_window_labels_need_the_track_to_lean_to_the_phone() -> None:
     post.post[0, :, 1] = 1.0  # the phone is on track 2 ...
     post.post[0, :3, 1], post.post[0, :3, 0] = 0.0, 1.0  # ... but on track 1 for 3 windows
     lean = {x.id: x for x in pp.label_windows(trs, post, accept=0.9, track_accept=0.5)}
-    assert lean[1].phone_id is None and (lean[2].phone_rows() != "").sum() > 0.8 * n
+    assert (lean[1].phone_rows() == "").all() and (lean[2].phone_rows() != "").sum() > 0.8 * n
     loose = {x.id: x for x in pp.label_windows(trs, post, accept=0.9, track_accept=0.0)}
-    assert loose[1].phone_id == "p1" and (loose[1].phone_rows() == "p1").sum() == 3 * fps
+    assert (loose[1].phone_rows() == "p1").sum() == 3 * fps

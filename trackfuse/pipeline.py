@@ -909,7 +909,7 @@ class Pipeline:
                     col = {p: j for j, p in enumerate(post.phone_ids)}
                     got = {tid: ph for tid, ph in got.items()
                            if sc[row[tid], col[ph]] >= pcfg.join_veto}  # fmt: skip
-        return [dataclasses.replace(t, phone_id=got.get(t.id)) for t in tracks]
+        return [dataclasses.replace(t, phone_id=got.get(t.id), phones=None) for t in tracks]
 
     def heading_calibration(self, *, trusted_only: bool = False) -> HeadingCalibration | None:
         """The online heading estimate of every phone seen so far (with segments and the

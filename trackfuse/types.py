@@ -330,7 +330,10 @@ class Track:
         scores: (F,) detection score where detected, else the last detected score.
         states: (F,) int8 `State` codes.
         sources: (F,) int8 `Source` codes.
-        phone_id: the phone matched to this track, or None.
+        phone_id: the phone matched to this track as a whole, or None (offline: the
+            track-wide decision, which the joins and the heading calibration use; the phone
+            of each frame is `phone_rows()`, and read back from tracks.csv it is the most
+            frequent per-frame one).
         spread: optional (F, 5) per-frame standard deviation of a predicted layout.
         phones: optional (F,) str, the phone of each frame ("" none), where it varies along
             the track (`Pipeline.finish` labels each window of a track with the phone the

@@ -344,6 +344,12 @@ REAL_MATCHER: dict[str, object] = {
 CURVE_ACCEPTS: tuple[float, ...] = (0.6, 0.8, 0.9, 0.97, 0.99)
 
 
+def _knob(results: Mapping) -> tuple[str, float]:
+    """The curve's knob as `evaluate` recorded it (older results: `curve_knob()` now)."""
+    got = results.get("curve_knob")
+    return (str(got[0]), float(got[1])) if got else curve_knob()
+
+
 def curve_knob() -> tuple[str, float]:
     """(override key, default value) of the curve's operating point: PathConfig's
     `window_accept` with window labels (the default), else its track-wide `accept`."""
@@ -439,6 +445,8 @@ def evaluate(
     if accepts:
         results["curves"] = {}
     with matcher_overrides(overrides or {}):
+        if accepts:  # the knob under these overrides (label_windows may be off)
+            results["curve_knob"] = list(curve_knob())
         for model in models:
             per = results["models"].setdefault(model, {})
             for n in sel:
@@ -542,7 +550,7 @@ def results_table(results: Mapping) -> str:
             )
     for model, per_seq in results.get("curves", {}).items():
         lines += ["", f"IDP against owner coverage, {model} (pooled over the split; "
-                  f"PathConfig.{curve_knob()[0].split('.')[1]} from high coverage to high "
+                  f"PathConfig.{_knob(results)[0].split('.')[1]} from high coverage to high "
                   "precision):", "",
                   "| accept | phone IDP | owner coverage | of tracked owner frames | "
                   "min IDP over sequences |", "|---:|---:|---:|---:|---:|"]  # fmt: skip
@@ -570,7 +578,7 @@ def plot_curves(
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.2, 4.0))
-    _, default = curve_knob()
+    _, default = _knob(results)
     for model, per_seq in results.get("curves", {}).items():
         cs = curve_summary(per_seq)
         main = summarize(results["models"][model])
