@@ -110,6 +110,13 @@ def test_offline_methods_end_to_end(tmp_path):
     frames = {k: v.get("phone_assigned_track_frames", 0.0) for k, v in got.items()}
     assert frames["veto"] <= frames["hybrid"]
     assert all(0.0 <= v.get("phone_IDP", 1.0) <= 1.0 for v in got.values())
+    # window labels (hybrid and paths): in tracks.csv a phone is on at most one track per frame
+    import pandas as pd
+
+    for name in ("hybrid", "paths"):
+        rows = pd.read_csv(tmp_path / name / "tracks.csv", keep_default_na=False, dtype=str)
+        rows = rows[rows["phone_id"] != ""]
+        assert len(rows) and not rows.duplicated(["frame", "phone_id"]).any()
 
 
 @pytest.mark.slow
