@@ -649,25 +649,25 @@ def label_windows(
     not in the posterior are returned unchanged."""
     if not 0.5 < accept <= 1.0:
         raise ValueError(f"label_windows: accept must be in (0.5, 1], got {accept}")
-    row = {int(t): i for i, t in enumerate(posterior.track_ids)}
-    names = np.array(posterior.phone_ids + [""], dtype=object)
     post = posterior.post  # (P, K, N + 1)
+    n_phones, n_win = post.shape[:2]
+    if n_phones == 0 or n_win == 0:
+        return list(tracks)
+    row = {int(t): i for i, t in enumerate(posterior.track_ids)}
+    names = np.array(posterior.phone_ids + [""], dtype=object)  # "" (index P): no phone
     whole = posterior.track_scores()  # (N, P)
-    n_win = post.shape[1]
     out: list[Track] = []
     for t in tracks:
         n = row.get(t.id)
-        if n is None or n_win == 0 or len(t) == 0:
+        if n is None or len(t) == 0:
             out.append(t)
             continue
         k = np.clip(np.searchsorted(posterior.windows, t.frames - 1, side="right") - 1, 0,
                     n_win - 1)  # fmt: skip
-        pk = post[:, k, n] if len(names) > 1 else np.zeros((0, len(k)))  # (P, F)
-        j = pk.argmax(axis=0) if len(pk) else np.zeros(len(k), np.int64)
-        ok = (pk.max(axis=0) >= accept) if len(pk) else np.zeros(len(k), bool)
-        if len(pk):
-            ok &= whole[n, j] >= track_accept
-        lab = names[np.where(ok, j, len(names) - 1)]
+        pk = post[:, k, n]  # (P, F)
+        j = pk.argmax(axis=0)
+        ok = (pk.max(axis=0) >= accept) & (whole[n, j] >= track_accept)
+        lab = names[np.where(ok, j, n_phones)]
         same = bool((lab == (t.phone_id or "")).all())
         out.append(replace(t, phones=None if same else lab))
     return out

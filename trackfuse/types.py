@@ -372,7 +372,7 @@ class Track:
             ph = np.asarray(self.phones, dtype=object).reshape(-1)
             if len(ph) != f:
                 raise ValueError(f"Track {self.id}: phones must have shape ({f},), got {ph.shape}")
-            self.phones = np.array(["" if p is None else str(p) for p in ph], dtype=object)
+            self.phones = np.where(np.equal(ph, None), "", ph).astype(str).astype(object)
 
     def phone_rows(self) -> NDArray[np.object_]:
         """(F,) the phone id of every frame ("" where none): `phones`, else `phone_id`."""
