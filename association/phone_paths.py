@@ -173,7 +173,7 @@ class PathConfig(Config):
     motion_window_s: float = bounded(1.0, 0.05, 60.0, "speed / turn baseline, s")
     motion_smooth: bool = False
     speed_noise_aware: bool = False
-    learned_weight: float = bounded(0.0, 0.0, 100.0, "weight of the learned matching term")
+    learned_weight: float = bounded(3.0, 0.0, 100.0, "weight of the learned matching term")
     accept: float = bounded(0.8, 0.0, 1.0, "least mean posterior")
     min_windows: int = bounded(2, 1, 10**6, "least observed windows", integer=True)
     overlap_s: float = bounded(0.5, 0.0, 1e6, "common seconds of different people")
@@ -182,7 +182,7 @@ class PathConfig(Config):
     split_accept: float = bounded(0.8, 0.5, 1.0, "posterior that labels a window for cuts")
     split_windows: int = bounded(3, 1, 10**6, "least windows on each side of a cut", integer=True)
     label_windows: bool = True
-    window_accept: float = bounded(0.95, 0.5, 1.0, "least window posterior for a label")
+    window_accept: float = bounded(0.98, 0.5, 1.0, "least window posterior for a label")
     window_track_accept: float = bounded(0.5, 0.0, 1.0, "least track posterior for a label")
 
     def __post_init__(self) -> None:

@@ -56,16 +56,35 @@ def test_phone_goes_to_its_owner_with_its_offset(fps: float) -> None:
 
 
 def test_walking_pair_abstains() -> None:
+    """Physics alone (learned_weight 0) on a noiseless phone: neither of the pair leads."""
     fps = 10.0
     t, r, noise = people(fps, 30.0)
     f = np.arange(1, len(t) + 1)
     # two people walking side by side: the same range
     trs = [track(1, f, r[0] * np.exp(0.03 * noise[0])), track(2, f, r[0] * np.exp(0.03 * noise[1]))]
     ph = tables(fps, len(t), {"p0": r[0] + 1.0})
-    post = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps)
+    cfg = pp.PathConfig(learned_weight=0.0)
+    post = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps, config=cfg)
     sc = post.track_scores()[:, 0]
     assert abs(sc[0] - sc[1]) < 0.4 and sc.max() < 0.75
-    assert pp.assign_from_posteriors(trs, post, frame_rate=fps, accept=0.8) == {}
+    assert pp.assign_from_posteriors(trs, post, cfg, frame_rate=fps, accept=0.8) == {}
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_walking_pair_unlabelled_at_the_defaults(seed: int) -> None:
+    """With the learned term (the default) and a phone with white FTM noise, a walking pair
+    at one range gets no window label and neither track reaches the track-wide accept."""
+    fps = 10.0
+    t, r, noise = people(fps, 30.0, seed=seed)
+    f = np.arange(1, len(t) + 1)
+    trs = [track(1, f, r[0] * np.exp(0.03 * noise[0])), track(2, f, r[0] * np.exp(0.03 * noise[1]))]
+    rng = np.random.default_rng(100 + seed)
+    ph = tables(fps, len(t), {"p0": r[0] + 1.0 + rng.normal(0.0, 0.3, len(t))})
+    cfg = pp.PathConfig()
+    post = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps, config=cfg)
+    assert post.track_scores()[:, 0].max() < cfg.accept
+    labelled = pp.label_windows(trs, post, cfg.window_accept, cfg.window_track_accept)
+    assert all(tr.phones is None or not np.any(tr.phones != "") for tr in labelled)
 
 
 def test_fragments_of_one_person_share_the_phone() -> None:
@@ -134,14 +153,16 @@ def test_pipeline_offline_method_is_checked() -> None:
 
 
 def test_learned_term_is_used() -> None:
-    """learned_weight > 0 adds association.learned_match's evidence (shipped weights)."""
+    """learned_weight > 0 (the default, 3) adds association.learned_match's evidence
+    (shipped weights); 0 leaves it out."""
     fps = 10.0
     t, r, noise = people(fps, 20.0)
     f = np.arange(1, len(t) + 1)
     trs = [track(i + 1, f, r[i] * np.exp(0.03 * noise[i])) for i in range(3)]
     ph = tables(fps, len(t), {"p0": r[0] + 0.5})
-    a = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps)
-    b = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps, config=pp.PathConfig(learned_weight=1.0))
+    assert pp.PathConfig().learned_weight == 3.0
+    a = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps, config=pp.PathConfig(learned_weight=0.0))
+    b = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps)
     assert not np.allclose(a.log_evidence, b.log_evidence)
     assert pp.assign_from_posteriors(trs, b, frame_rate=fps) == {1: "p0"}
 

@@ -64,7 +64,7 @@ def test_curve_end_to_end(tmp_path):
     seq_dir = out["uncalibrated-correlated"]
     with rt.matcher_overrides(rt.REAL_MATCHER):
         main, curve = rt.curve_one(seq_dir, tmp_path / "run", (0.6, 0.99))
-    assert rt.curve_knob() == ("paths.window_accept", 0.95)  # the window labels' operating point
+    assert rt.curve_knob() == ("paths.window_accept", 0.98)  # the window labels' operating point
     assert (tmp_path / "run" / "tracks.txt").is_file()
     assert (tmp_path / "run" / "accept-0.6" / "tracks.txt").is_file()
     lo, hi = curve[0.6], curve[0.99]

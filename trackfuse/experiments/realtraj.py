@@ -340,8 +340,8 @@ REAL_MATCHER: dict[str, object] = {
     k: list(v) if isinstance(v, tuple) else v for k, v in UNCALIBRATED_PHONES.items()
 }
 #: the IDP-vs-coverage curve's values of the operating point (`curve_knob`; the default,
-#: PathConfig.window_accept 0.95, is the main run)
-CURVE_ACCEPTS: tuple[float, ...] = (0.6, 0.8, 0.9, 0.97, 0.99)
+#: PathConfig.window_accept 0.98, is the main run)
+CURVE_ACCEPTS: tuple[float, ...] = (0.6, 0.8, 0.9, 0.95, 0.97, 0.99)
 
 
 def _knob(results: Mapping) -> tuple[str, float]:
