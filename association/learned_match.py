@@ -49,6 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 from trackfuse import geometry as geo
 from trackfuse.association import costs as C
 from trackfuse.association import imu_features as imf
+from trackfuse.numeric import row_nanmedian
 from trackfuse.types import State, Track
 
 F64 = NDArray[np.float64]
@@ -275,9 +276,9 @@ def window_features(
         e = np.where(ok, rf[None] - rt, np.nan)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            b = np.nanmedian(e, axis=1)  # (N,)
-            mad = 1.4826 * np.nanmedian(np.abs(e - b[:, None]), axis=1)
-            med_r = np.nanmedian(np.where(ok, rt, np.nan), axis=1)
+            b = row_nanmedian(e)  # (N,)
+            mad = 1.4826 * row_nanmedian(np.abs(e - b[:, None]))
+            med_r = row_nanmedian(np.where(ok, rt, np.nan))
         f = out[:, j]
         f[:, ix["log_readings"]] = np.log1p(nv)
         f[:, ix["visible_frac"]] = nv / r

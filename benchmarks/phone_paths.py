@@ -45,21 +45,26 @@ def synthetic_run(minutes: float, n_tracks: int, n_phones: int, fps: float = 10.
 
 
 def main(argv: list[str] | None = None) -> int:
-    from trackfuse.association.phone_paths import phone_posteriors
+    from trackfuse.association.phone_paths import PathConfig, phone_posteriors
 
     ap = argparse.ArgumentParser(prog="python -m benchmarks.phone_paths", description=__doc__)
     ap.add_argument("--minutes", type=float, default=30.0)
     ap.add_argument("--tracks", type=int, default=1000)
     ap.add_argument("--phones", type=int, default=10)
     ap.add_argument("--out", default=None, help="folder for phone_paths.json")
+    ap.add_argument("--learned-weight", type=float, default=None,
+                    help="PathConfig.learned_weight (default: PathConfig's, 3; 0 leaves the "
+                         "learned term out)")  # fmt: skip
     a = ap.parse_args(argv)
+    cfg = PathConfig() if a.learned_weight is None else PathConfig(learned_weight=a.learned_weight)
     tracks, tables, cam = synthetic_run(a.minutes, a.tracks, a.phones)
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     t0 = time.perf_counter()
-    phone_posteriors(tracks, tables, cam, frame_rate=10.0)
+    phone_posteriors(tracks, tables, cam, frame_rate=10.0, config=cfg)
     secs = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     doc = {"minutes": a.minutes, "tracks": a.tracks, "phones": a.phones,
+           "learned_weight": cfg.learned_weight,
            "seconds": round(secs, 2), "peak_rss_mib": round(peak), "rss_before_mib": round(base)}  # fmt: skip
     print(json.dumps(doc))
     if a.out:

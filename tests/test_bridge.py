@@ -345,18 +345,19 @@ def test_kalman_fallback_fills_interior_gaps_like_the_kalman_filler() -> None:
 
 
 def test_row_nanmedian_is_numpys_nanmedian() -> None:
-    """The bridge's fast per-row median equals np.nanmedian(axis=1) exactly, all-NaN rows
-    and infinities included."""
+    """The fast per-row median (the bridge's and the learned matching function's) equals
+    np.nanmedian(axis=-1) exactly, all-NaN rows and infinities included, for 2-D and 3-D."""
     import warnings
 
-    from trackfuse.fill.pdr import _row_nanmedian
+    from trackfuse.numeric import row_nanmedian
 
     rng = np.random.default_rng(0)
-    for _ in range(100):
-        a = rng.normal(size=(rng.integers(1, 30), rng.integers(1, 50)))
+    for k in range(100):
+        shape = (rng.integers(1, 30), rng.integers(1, 50))
+        a = rng.normal(size=shape if k % 2 else (rng.integers(1, 4), *shape))
         a[rng.random(a.shape) < rng.random()] = np.nan
         a[rng.random(a.shape) < 0.02] = np.inf
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            ref = np.nanmedian(a, axis=1)
-        np.testing.assert_array_equal(_row_nanmedian(a), ref)
+            ref = np.nanmedian(a, axis=-1)
+        np.testing.assert_array_equal(row_nanmedian(a), ref)

@@ -83,6 +83,7 @@ from trackfuse.fill.base import InfillBatch, Infiller, InfillResult, neighbours
 from trackfuse.fill.classic import KalmanInfiller, LinearInfiller
 from trackfuse.geometry import CameraModel, foot_to_ground, ground_to_image, height_above_ground
 from trackfuse.heading import bearing_from_features
+from trackfuse.numeric import row_nanmedian
 
 __all__ = ["PhoneBridgeInfiller"]
 
@@ -93,21 +94,6 @@ B8 = NDArray[np.bool_]
 
 # Method codes in `PhoneBridgeInfiller.last_methods`-style diagnostics (see `fill_with_methods`).
 SEEN, NONE, LINEAR, BRIDGE, EXTRAPOLATE, HEADING = 0, -1, 1, 2, 3, 4
-
-
-def _row_nanmedian(a: F64) -> F64:
-    """np.nanmedian(a, axis=1) for (B, T), NaN for all-NaN rows, without its per-row
-    masked-array path (a large share of the PDR fill's time on small batches): the sorted
-    row's middle value, or the mean of its two middle values; identical results (measured:
-    docs/results.md)."""
-    a = np.asarray(a, np.float64)
-    n = (~np.isnan(a)).sum(axis=1)
-    s = np.sort(a, axis=1)  # NaN last, as numpy sorts
-    r = np.arange(a.shape[0])
-    lo, hi = np.maximum((n - 1) // 2, 0), np.maximum(n // 2, 0)
-    with np.errstate(invalid="ignore"):
-        out = (s[r, lo] + s[r, hi]) / 2.0
-    return np.where(n > 0, out, np.nan)
 
 
 def _cumtrapz(f: F64, t: F64) -> F64:
@@ -414,7 +400,7 @@ class PhoneBridgeInfiller(Infiller):
         # the time, so this is a gyroscope in other units, not a person.
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # rows without any rate
-            typical = _row_nanmedian(np.where(batch.valid, np.abs(rate), np.nan))
+            typical = row_nanmedian(np.where(batch.valid, np.abs(rate), np.nan))
         rate_bad |= batch.valid & (typical > self.max_median_yaw_rate_rps)[:, None]
         rate_ok = np.isfinite(rate) & batch.valid & ~rate_bad
         if not rate_ok.any():
@@ -581,8 +567,8 @@ class PhoneBridgeInfiller(Infiller):
         # Metric size and depth ratio: median of each side, interpolated in time.
         def side_lerp(name: str) -> F64:
             v = st[name][r2, idx]
-            vb = _row_nanmedian(np.where(before, v, np.nan))[:, None]
-            va = _row_nanmedian(np.where(after, v, np.nan))[:, None]
+            vb = row_nanmedian(np.where(before, v, np.nan))[:, None]
+            va = row_nanmedian(np.where(after, v, np.nan))[:, None]
             return vb + w * (va - vb)
 
         with np.errstate(invalid="ignore"), warnings.catch_warnings():
@@ -695,7 +681,7 @@ class PhoneBridgeInfiller(Infiller):
             warnings.simplefilter("ignore", RuntimeWarning)  # rows without recent frames
             size = [
                 np.broadcast_to(
-                    _row_nanmedian(np.where(recent, flip(st[n])[rows], np.nan))[:, None],
+                    row_nanmedian(np.where(recent, flip(st[n])[rows], np.nan))[:, None],
                     path.shape,
                 )
                 for n in ("height", "width", "ratio")

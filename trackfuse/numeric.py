@@ -1,0 +1,26 @@
+"""Small array reductions shared by the phone matcher and the fillers, in the one form that
+is fast on the many small arrays they see."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+F64 = NDArray[np.float64]
+
+__all__ = ["row_nanmedian"]
+
+
+def row_nanmedian(a: ArrayLike) -> F64:
+    """np.nanmedian(a, axis=-1) for (..., T), NaN for all-NaN rows, without numpy's per-row
+    masked-array path (which dominates on small arrays: the PDR fill's batches, the learned
+    matching function's windows): the sorted row's middle value, or the mean of its two
+    middle values. Identical results (tests/test_bridge.py checks it against numpy)."""
+    a = np.asarray(a, np.float64)
+    n = (~np.isnan(a)).sum(axis=-1)
+    s = np.sort(a, axis=-1)  # NaN last, as numpy sorts
+    lo = np.maximum((n - 1) // 2, 0)[..., None]
+    hi = np.maximum(n // 2, 0)[..., None]
+    with np.errstate(invalid="ignore"):
+        out = (np.take_along_axis(s, lo, -1) + np.take_along_axis(s, hi, -1))[..., 0] / 2.0
+    return np.where(n > 0, out, np.nan)
