@@ -86,7 +86,10 @@ class PathConfig(Config):
             ends, the next fragment starts). Raising it lets the path jump between people
             more easily.
         untracked_prior: initial probability that the owner is not tracked.
-        offset_range_m: (lo, hi) prior interval of a phone's constant FTM offset, m.
+        offset_range_m: (lo, hi) prior interval of a phone's constant FTM offset, m. Real
+            Android RTT reads 1.8-2.4 m long without a calibration offset; the grid reaches 4 m
+            so that a phone near its top is not pushed to the edge (widening it from 3 m raised
+            the real tune IDP, docs/phone-identity.md). Each 0.1 m step costs one more pass.
         offset_step_m: grid step of the offset, m.
         multipath_std_m: std of the FTM's slowly varying bias within a window, m.
         white_std_m: std of one FTM reading around that bias, m.
@@ -120,7 +123,11 @@ class PathConfig(Config):
             end on the two tune splits no weight of the sharper term was better on both
             (docs/phone-identity.md, "The motion cue"), so both stay off.
         learned_weight: weight of `association.learned_match`'s per-window LLR (its windows
-            centred on each of these; 0 leaves it out).
+            centred on each of these; 0 leaves it out, physics alone). Larger weights let
+            the learned function's view (range dynamics, gait, turns over 5 s) outvote the
+            range likelihood: more owner coverage where people stand at one range for long,
+            and, far above 3, less precision (docs/phone-identity.md, "The learned term in
+            the paths", where 3 was chosen with `window_accept` 0.98 on the tune splits).
         accept: least mean posterior over a track's observed windows for it to take the phone
             (> 0.5: at most one of two tracks seen together).
         min_windows: least observed windows (with a range) for a track to take a phone.
@@ -155,7 +162,7 @@ class PathConfig(Config):
     window_s: float = bounded(1.0, 0.05, 60.0, "window length, s")
     switch_prob: float = bounded(0.02, 1e-9, 0.5, "owner change per window")
     untracked_prior: float = bounded(0.5, 1e-6, 1.0 - 1e-6, "initial P(untracked)")
-    offset_range_m: tuple[float, float] = (-0.3, 3.0)
+    offset_range_m: tuple[float, float] = (-0.3, 4.0)
     offset_step_m: float = bounded(0.1, 0.01, 10.0, "offset grid step, m")
     multipath_std_m: float = bounded(0.5, 0.0, 20.0, "FTM bias std within a window, m")
     white_std_m: float = bounded(0.3, 0.0, 20.0, "FTM reading std, m")

@@ -55,6 +55,21 @@ def test_phone_goes_to_its_owner_with_its_offset(fps: float) -> None:
     assert post.track_scores()[0, 0] > 0.9
 
 
+def test_offset_beyond_3m_is_recovered() -> None:
+    """A phone 3.5 m long (the harsh end of uncalibrated Android RTT) lies inside the default
+    offset grid (to 4 m): its offset is estimated and its owner found."""
+    fps = 10.0
+    t, r, noise = people(fps, 30.0)
+    f = np.arange(1, len(t) + 1)
+    trs = [track(i + 1, f, r[i] * np.exp(0.03 * noise[i])) for i in range(3)]
+    rng = np.random.default_rng(2)
+    ph = tables(fps, len(t), {"p0": r[0] + 3.5 + rng.normal(0, 0.3, len(t))})
+    assert pp.PathConfig().offset_range_m[1] >= 4.0
+    post = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps)
+    assert abs(post.offset_m[0] - 3.5) < 0.4
+    assert pp.assign_from_posteriors(trs, post, frame_rate=fps) == {1: "p0"}
+
+
 def test_walking_pair_abstains() -> None:
     """Physics alone (learned_weight 0) on a noiseless phone: neither of the pair leads."""
     fps = 10.0
