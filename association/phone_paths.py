@@ -24,6 +24,9 @@ hidden state that moves over the sequence in windows of `PathConfig.window_s` se
   - motion: does the phone walk when the track walks (`costs.moving_probability` of the
     track's ground speed against the phone's gait energy), and turn: the heading change of the
     track's ground path against the phone's, per frame, both as in `association.costs`;
+  - learned: `association.learned_match`'s log-likelihood ratio of a 5 s window centred on
+    this one (a 69-parameter MLP on offset-free range, gait and turn features), shared out by
+    this window's part of it and weighted by `learned_weight` (3 by default; 0: physics alone);
   - every term is multiplied by `temper` (< 1: neighbouring windows are correlated, and so
     are the frames of a window; summing them as independent overstates the evidence);
 - the offset b of each phone is not estimated per pair: it is a parameter of the phone's
@@ -89,7 +92,9 @@ class PathConfig(Config):
         offset_range_m: (lo, hi) prior interval of a phone's constant FTM offset, m. Real
             Android RTT reads 1.8-2.4 m long without a calibration offset; the grid reaches 4 m
             so that a phone near its top is not pushed to the edge (widening it from 3 m raised
-            the real tune IDP, docs/phone-identity.md). Each 0.1 m step costs one more pass.
+            the real tune IDP, docs/phone-identity.md). The evidence is computed for every
+            offset of the grid (one per `offset_step_m`), so a wider grid costs time in
+            proportion.
         offset_step_m: grid step of the offset, m.
         multipath_std_m: std of the FTM's slowly varying bias within a window, m.
         white_std_m: std of one FTM reading around that bias, m.
@@ -643,8 +648,8 @@ def assign_from_posteriors(
 def label_windows(
     tracks: Sequence[Track],
     posterior: PhonePosterior,
-    accept: float = 0.95,
-    track_accept: float = 0.5,
+    accept: float | None = None,
+    track_accept: float | None = None,
 ) -> list[Track]:
     """`tracks` with a phone per frame (`Track.phones`): a frame in window k of track n
     carries phone j when posterior.post[j, k, n] >= `accept` (> 0.5, so one phone is on at
@@ -653,7 +658,11 @@ def label_windows(
     window count, observed or not: a gap the path stays on the track through keeps the
     phone. `phone_id` is left as it is (the track-wide decision, which the joins and the
     heading calibration use); `phones` is None where every frame carries `phone_id`. Tracks
-    not in the posterior are returned unchanged."""
+    not in the posterior are returned unchanged. `accept` / `track_accept` None: PathConfig's
+    `window_accept` / `window_track_accept`."""
+    defaults = PathConfig()
+    accept = defaults.window_accept if accept is None else accept
+    track_accept = defaults.window_track_accept if track_accept is None else track_accept
     if not 0.5 < accept <= 1.0:
         raise ValueError(f"label_windows: accept must be in (0.5, 1], got {accept}")
     post = posterior.post  # (P, K, N + 1)

@@ -53,8 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--phones", type=int, default=10)
     ap.add_argument("--out", default=None, help="folder for phone_paths.json")
     ap.add_argument("--learned-weight", type=float, default=None,
-                    help="PathConfig.learned_weight (default: PathConfig's, 3; 0 leaves the "
-                         "learned term out)")  # fmt: skip
+                    help="PathConfig.learned_weight (default: PathConfig's default; 0 leaves "
+                         "the learned term out)")  # fmt: skip
     a = ap.parse_args(argv)
     cfg = PathConfig() if a.learned_weight is None else PathConfig(learned_weight=a.learned_weight)
     tracks, tables, cam = synthetic_run(a.minutes, a.tracks, a.phones)

@@ -357,7 +357,13 @@ def test_row_nanmedian_is_numpys_nanmedian() -> None:
         a = rng.normal(size=shape if k % 2 else (rng.integers(1, 4), *shape))
         a[rng.random(a.shape) < rng.random()] = np.nan
         a[rng.random(a.shape) < 0.02] = np.inf
+        a[rng.random(a.shape) < 0.02] = -np.inf
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             ref = np.nanmedian(a, axis=-1)
         np.testing.assert_array_equal(row_nanmedian(a), ref)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for a in (np.array([3.0, np.nan, 1.0, 2.0]), np.full(3, np.nan), np.zeros((2, 0)),
+                  np.zeros(0)):  # fmt: skip
+            np.testing.assert_array_equal(row_nanmedian(a), np.nanmedian(a, axis=-1))

@@ -99,7 +99,8 @@ def test_walking_pair_unlabelled_at_the_defaults(seed: int) -> None:
     post = pp.phone_posteriors(trs, ph, CAM, frame_rate=fps, config=cfg)
     assert post.track_scores()[:, 0].max() < cfg.accept
     labelled = pp.label_windows(trs, post, cfg.window_accept, cfg.window_track_accept)
-    assert all(tr.phones is None or not np.any(tr.phones != "") for tr in labelled)
+    assert all(not tr.phone_id and (tr.phones is None or not np.any(tr.phones != ""))
+               for tr in labelled)  # fmt: skip
 
 
 def test_fragments_of_one_person_share_the_phone() -> None:

@@ -15,8 +15,11 @@ def row_nanmedian(a: ArrayLike) -> F64:
     """np.nanmedian(a, axis=-1) for (..., T), NaN for all-NaN rows, without numpy's per-row
     masked-array path (which dominates on small arrays: the PDR fill's batches, the learned
     matching function's windows): the sorted row's middle value, or the mean of its two
-    middle values. Identical results (tests/test_bridge.py checks it against numpy)."""
+    middle values. Identical values, in float64 (tests/test_bridge.py checks it against
+    numpy, 1-D to 3-D, infinities and empty rows included)."""
     a = np.asarray(a, np.float64)
+    if a.shape[-1:] == (0,):  # numpy: the median of nothing is NaN
+        return np.full(a.shape[:-1], np.nan)
     n = (~np.isnan(a)).sum(axis=-1)
     s = np.sort(a, axis=-1)  # NaN last, as numpy sorts
     lo = np.maximum((n - 1) // 2, 0)[..., None]

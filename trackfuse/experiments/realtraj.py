@@ -33,17 +33,11 @@ owners' ID switches, identity recall and IDF1 against camera-only, plus the whol
 `--matcher KEY=VALUE` overrides MatcherConfig fields for the run (tuning; offline.KEY the
 OfflineConfig's, e.g. offline.margin, the abstention margin of the final phone assignment).
 
-First results (seed 0, sensor model "uncalibrated-correlated", end to end, pooled over the
-split's sequences: phone IDP / owner coverage; defaults = MatcherConfig() and OfflineConfig()):
-
-    split  default matcher   + ftm_offset_range_m=[-0.3,3]     + offline.margin=50
-                             depth_rel_std_per_m=0.005        (operating point, from tune)
-    tune   0.147 / 0.115     0.599 / 0.576                    0.814 / 0.502
-    test   0.305 / 0.237     0.512 / 0.558                    0.701 / 0.469
-
-The IDP-vs-coverage curve on tune (offline.margin 2, 4, 30, 50, 100): 0.599/0.576,
-0.606/0.586, 0.642/0.493, 0.814/0.502, 0.945/0.186; offline.abstain_frac 0.05, 0.15 (with
-margin 2): 0.830/0.402, 0.838/0.282.
+Results: docs/phone-identity.md holds the current figures with their commands (test split,
+seed 0, "uncalibrated-correlated", the defaults: phone IDP 0.875 at owner coverage 0.524,
+pooled). The first matcher this corpus measured, with the greedy whole-track assignment, gave
+0.305 / 0.237 on test, and 0.701 / 0.469 with the uncalibrated-phone settings and its
+abstaining margin.
 """
 
 from __future__ import annotations
