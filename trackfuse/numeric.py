@@ -20,10 +20,11 @@ def row_nanmedian(a: ArrayLike) -> F64:
     a = np.asarray(a, np.float64)
     if a.shape[-1:] == (0,):  # numpy: the median of nothing is NaN
         return np.full(a.shape[:-1], np.nan)
-    n = (~np.isnan(a)).sum(axis=-1)
-    s = np.sort(a, axis=-1)  # NaN last, as numpy sorts
-    lo = np.maximum((n - 1) // 2, 0)[..., None]
-    hi = np.maximum(n // 2, 0)[..., None]
+    # rows flattened to (B, T): plain fancy indexing, cheaper than take_along_axis per call
+    s = np.sort(a.reshape(-1, a.shape[-1]), axis=-1)  # NaN last, as numpy sorts
+    n = (~np.isnan(s)).sum(axis=-1)
+    r = np.arange(s.shape[0])
+    lo, hi = np.maximum((n - 1) // 2, 0), np.maximum(n // 2, 0)
     with np.errstate(invalid="ignore"):
-        out = (np.take_along_axis(s, lo, -1) + np.take_along_axis(s, hi, -1))[..., 0] / 2.0
-    return np.where(n > 0, out, np.nan)
+        out = (s[r, lo] + s[r, hi]) / 2.0
+    return np.where(n > 0, out, np.nan).reshape(a.shape[:-1])
