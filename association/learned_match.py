@@ -259,49 +259,51 @@ def window_features(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         rstd = np.nanstd(np.where(seen, tr, np.nan), axis=1)  # (N,)
-    for j in range(p):
-        idx = np.flatnonzero(s.fresh[j])
-        r = len(idx)
-        if r < min_readings:
-            continue
-        rf = s.ftm[j, idx]  # (R,)
-        rt = tr[:, idx]  # (N, R)
-        ok = seen[:, idx]
-        nv = ok.sum(1)
-        has = nv >= min_readings
-        if not has.any():
-            continue
-        valid[:, j] = has
-        tt = s.times[idx]
+    # the range features: every phone at once, its fresh readings packed to the front of
+    # (P, R) (R the most any phone has; padding masked out of every reduction)
+    fresh = np.asarray(s.fresh, bool)
+    n_read = fresh.sum(1)  # (P,)
+    r_max = int(n_read.max(initial=0))
+    use = n_read >= min_readings
+    if r_max >= min_readings and use.any():
+        slot = np.arange(r_max)[None] < n_read[:, None]  # (P, R) real reading
+        idx = np.zeros((p, r_max), np.int64)
+        idx[slot] = np.nonzero(fresh)[1]  # each phone's fresh frames, in time order
+        rf = np.where(slot, s.ftm[np.arange(p)[:, None], idx], 0.0)  # (P, R)
+        rt = tr[:, idx]  # (N, P, R)
+        ok = seen[:, idx] & (slot & use[:, None])[None]  # (N, P, R)
+        nv = ok.sum(-1)  # (N, P)
+        valid = nv >= min_readings
+        tt = s.times[idx]  # (P, R)
         e = np.where(ok, rf[None] - rt, np.nan)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            b = row_nanmedian(e)  # (N,)
-            mad = 1.4826 * row_nanmedian(np.abs(e - b[:, None]))
+            b = row_nanmedian(e)  # (N, P)
+            mad = 1.4826 * row_nanmedian(np.abs(e - b[..., None]))
             med_r = row_nanmedian(np.where(ok, rt, np.nan))
-        f = out[:, j]
-        f[:, ix["log_readings"]] = np.log1p(nv)
-        f[:, ix["visible_frac"]] = nv / r
-        f[:, ix["offset_excess"]] = np.maximum(np.maximum(lo - b, b - hi), 0.0)
-        f[:, ix["log_mad"]] = np.log(0.05 + mad)
-        clipv = 3.0 * np.maximum(np.nan_to_num(mad, nan=0.3), 0.3)
-        ec = np.where(ok, np.clip(e - b[:, None], -clipv[:, None], clipv[:, None]), 0.0)
-        tm = np.where(ok, tt[None], 0.0).sum(1) / np.maximum(nv, 1)
-        dtm = np.where(ok, tt[None] - tm[:, None], 0.0)
+        out[..., ix["log_readings"]] = np.log1p(nv)
+        out[..., ix["visible_frac"]] = nv / np.maximum(n_read, 1)[None]
+        out[..., ix["offset_excess"]] = np.maximum(np.maximum(lo - b, b - hi), 0.0)
+        out[..., ix["log_mad"]] = np.log(0.05 + mad)
+        clipv = 3.0 * np.maximum(np.nan_to_num(mad, nan=0.3), 0.3)[..., None]
+        ec = np.where(ok, np.clip(e - b[..., None], -clipv, clipv), 0.0)
+        tm = np.where(ok, tt[None], 0.0).sum(-1) / np.maximum(nv, 1)
+        dtm = np.where(ok, tt[None] - tm[..., None], 0.0)
         with np.errstate(invalid="ignore", divide="ignore"):
-            slope = (dtm * ec).sum(1) / (dtm * dtm).sum(1)
-        f[:, ix["abs_slope"]] = np.where(np.isfinite(slope), np.minimum(np.abs(slope), 3.0), np.nan)
-        pair = ok[:, 1:] & ok[:, :-1]
-        f[:, ix["lag1_autocorr"]] = _nan_corr(ec[:, 1:], ec[:, :-1], pair, centred=False)
-        d_f = np.broadcast_to(np.diff(rf)[None], pair.shape)
-        d_t = np.where(pair, np.diff(np.nan_to_num(rt), axis=1), 0.0)
-        f[:, ix["rate_corr"]] = _nan_corr(d_f, d_t, pair, centred=False)
-        f[:, ix["range_corr"]] = _nan_corr(
+            slope = (dtm * ec).sum(-1) / (dtm * dtm).sum(-1)
+        out[..., ix["abs_slope"]] = np.where(
+            np.isfinite(slope), np.minimum(np.abs(slope), 3.0), np.nan
+        )
+        pair = ok[..., 1:] & ok[..., :-1]
+        out[..., ix["lag1_autocorr"]] = _nan_corr(ec[..., 1:], ec[..., :-1], pair, centred=False)
+        d_f = np.broadcast_to(np.diff(rf, axis=-1)[None], pair.shape)
+        d_t = np.where(pair, np.diff(np.nan_to_num(rt), axis=-1), 0.0)
+        out[..., ix["rate_corr"]] = _nan_corr(d_f, d_t, pair, centred=False)
+        out[..., ix["range_corr"]] = _nan_corr(
             np.broadcast_to(rf[None], ok.shape), np.nan_to_num(rt), ok
         )
-        f[:, ix["log_range_std"]] = np.log(0.1 + rstd)
-        f[:, ix["log_range"]] = np.log(np.maximum(med_r, 0.1))
-        out[:, j] = f
+        out[..., ix["log_range_std"]] = np.log(0.1 + rstd)[:, None]
+        out[..., ix["log_range"]] = np.log(np.maximum(med_r, 0.1))
     # motion and turns: per frame, all pairs at once
     sp, ga = s.speed, s.gait
     mv = np.isfinite(sp)[:, None] & np.isfinite(ga)[None]  # (N, P, T)

@@ -79,6 +79,32 @@ def test_offset_free_features_ignore_a_constant_ftm_offset():
     assert f1[0, 0, k] == 0.0 and f5[0, 0, k] > 1.5
 
 
+def test_features_of_all_phones_at_once_equal_each_phone_alone():
+    """window_features packs every phone's fresh readings into one (N, P, R) block; each
+    phone's features must be those it gets on its own, whatever the others' reading counts
+    (one phone with readings at 10 Hz, one at 2 Hz, one with too few, one silent)."""
+    rng = np.random.default_rng(3)
+    t = np.arange(50) / FPS
+    tr = np.stack([8.0 + 0.3 * t, 14.0 - 0.3 * t, np.full(50, 11.0)])
+    tr[1, 10:20] = np.nan  # a gap in one track
+    ftm = np.full((4, 50), np.nan)
+    ftm[0] = tr[0] + rng.normal(0, 0.3, 50)
+    held = np.floor(t * 2.0) / 2.0
+    ftm[1] = (14.0 - 0.3 * held + rng.normal(0, 0.3, 50)[np.searchsorted(t, held)]) + 2.0
+    ftm[2, [5, 30]] = [11.0, 11.5]
+    pos = np.stack([np.zeros_like(tr), tr], -1)
+    imu = rng.normal(0, 1, (4, 50, 19))
+    s = LM.pair_series(t, tr, pos, imu, ftm, 10)
+    f, ok = LM.window_features(s)
+    assert ok[:, 0].all() and ok[0, 1] and not ok[:, 2:].any()
+    for j in range(4):
+        one = LM.PairSeries(s.times, s.track_range, s.speed, s.turn, s.ftm[j : j + 1],
+                            s.fresh[j : j + 1], s.gait[j : j + 1], s.phone_turn[j : j + 1])  # fmt: skip
+        fj, okj = LM.window_features(one)
+        assert (okj[:, 0] == ok[:, j]).all()
+        np.testing.assert_allclose(fj[:, 0], f[:, j], rtol=1e-12, atol=1e-12, equal_nan=True)
+
+
 def test_fresh_readings_count_a_held_reading_once():
     fr = np.array([[np.nan, 5.0, 5.0, 5.0, 6.0, 6.0, -1.0, 7.0]])
     assert LM.fresh_readings(fr).tolist() == [[False, True, False, False, True, False, False, True]]

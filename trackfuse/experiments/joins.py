@@ -88,18 +88,11 @@ def markdown(rows: Mapping[str, Mapping[str, Any]], command: str, scenes: str) -
 
 
 def main(argv: list[str] | None = None) -> int:
-    from trackfuse.experiments.calibration import parse_seeds
-    from trackfuse.experiments.outofview import PRESETS, scene_folder
+    from trackfuse.experiments.outofview import add_scene_arguments, scene_folders
 
     ap = argparse.ArgumentParser(prog="python -m trackfuse.experiments.joins",
                                  description=__doc__.split("\n")[0])  # fmt: skip
-    ap.add_argument("--out", type=Path, required=True, help="output folder")
-    ap.add_argument("--work", type=Path, default=None, help="scene cache (default OUT/scenes)")
-    ap.add_argument("--seeds", default="2000010-2000014", help="simulated test seeds (>= 2000000)")
-    ap.add_argument("--presets", default=",".join(PRESETS), help="campus and/or crowd")
-    ap.add_argument("--frames", type=int, default=900, help="frames per simulated scene (10 Hz)")
-    ap.add_argument("--tune", action="store_true",
-                    help="allow val seeds (1000000-1999999), the split the defaults were chosen on")  # fmt: skip
+    add_scene_arguments(ap, seeds="2000010-2000014")
     ap.add_argument("--real", type=Path, default=None, metavar="CORPUS",
                     help="the real-trajectory corpus instead (built there when absent)")  # fmt: skip
     ap.add_argument("--split", choices=("tune", "test"), default="test",
@@ -135,17 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         folders = rt.split_folders(args.real, args.split)
         scenes = f"real-trajectory {args.split} split, uncalibrated-correlated"
     else:
-        seeds = parse_seeds(args.seeds)
-        lowest = 1_000_000 if args.tune else 2_000_000
-        if not seeds or min(seeds) < lowest:
-            ap.error(f"--seeds must be seeds >= {lowest}, got {args.seeds}")
-        presets = [p for p in args.presets.split(",") if p]
-        if not presets or set(presets) - set(PRESETS):
-            ap.error(f"--presets: expected some of {list(PRESETS)}, got {args.presets}")
-        work = args.work or args.out / "scenes"
-        work.mkdir(parents=True, exist_ok=True)
-        folders = [scene_folder(work, p, s, args.frames)[1] for p in presets for s in seeds]
-        scenes = f"simulated random-north {', '.join(presets)}, seeds {args.seeds}"
+        folders, scenes = scene_folders(ap, args)
     rows = {}
     for i, (name, over) in enumerate(rows_todo):
         t0 = time.perf_counter()

@@ -69,10 +69,12 @@ from trackfuse.io.atomic import atomic_path, atomic_write_text
 __all__ = [
     "BINS_S",
     "ROWS",
+    "add_scene_arguments",
     "exit_spells",
     "level_positions",
     "main",
     "run_scene",
+    "scene_folders",
     "summarise",
     "true_bearing_deg",
 ]
@@ -388,6 +390,37 @@ def scene_folder(work: Path, preset: str, seed: int, frames: int) -> tuple[Any, 
     if not (folder / "sim.json").is_file():
         write_scene(scene, folder, video=False)
     return scene, folder
+
+
+def add_scene_arguments(ap: argparse.ArgumentParser, *, seeds: str = "2000000-2000004") -> None:
+    """The options of the experiments on simulated random-north scenes (`scene_folders`):
+    --out, --work, --seeds (default `seeds`), --tune, --presets, --frames."""
+    ap.add_argument("--out", type=Path, required=True, help="output folder")
+    ap.add_argument("--work", type=Path, default=None, help="scene cache (default OUT/scenes)")
+    ap.add_argument("--seeds", default=seeds, help="simulated test seeds (>= 2000000)")
+    ap.add_argument("--presets", default=",".join(PRESETS), help="campus and/or crowd")
+    ap.add_argument("--frames", type=int, default=900, help="frames per simulated scene (10 Hz)")
+    ap.add_argument("--tune", action="store_true",
+                    help="allow val seeds (1000000-1999999), the split the defaults were chosen on")  # fmt: skip
+
+
+def scene_folders(ap: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list[Path], str]:
+    """(folders, description) of the scenes `add_scene_arguments`' options name, written
+    under --work once; a bad option exits through `ap.error` (test seeds only, unless
+    --tune; known presets)."""
+    from trackfuse.experiments.calibration import parse_seeds
+
+    seeds = parse_seeds(args.seeds)
+    lowest = 1_000_000 if args.tune else 2_000_000
+    if not seeds or min(seeds) < lowest:
+        ap.error(f"--seeds must be seeds >= {lowest}, got {args.seeds}")
+    presets = [p for p in args.presets.split(",") if p]
+    if not presets or set(presets) - set(PRESETS):
+        ap.error(f"--presets: expected some of {list(PRESETS)}, got {args.presets}")
+    work = args.work or args.out / "scenes"
+    work.mkdir(parents=True, exist_ok=True)
+    folders = [scene_folder(work, p, s, args.frames)[1] for p in presets for s in seeds]
+    return folders, f"simulated random-north {', '.join(presets)}, seeds {args.seeds}"
 
 
 def run_scene(
