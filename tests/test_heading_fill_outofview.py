@@ -39,3 +39,13 @@ def test_experiment_refuses_bad_arguments(tmp_path: Path) -> None:
         ov.main(["--out", str(tmp_path), "--lag-frames", "-1"])
     with pytest.raises(SystemExit):  # val seeds only with --tune
         ov.main(["--out", str(tmp_path), "--seeds", "1000000"])
+
+
+def test_experiment_runs_another_filler(tmp_path: Path) -> None:
+    out = tmp_path / "ov"
+    argv = ["--out", str(out), "--seeds", "2000000", "--presets", "campus", "--frames", "120",
+            "--infill", "linear"]  # fmt: skip
+    assert ov.main(argv) == 0
+    doc = json.loads((out / "outofview.json").read_text())
+    assert {sc["infill"] for sc in doc["scenes"]} == {"linear"}
+    assert "`--infill linear`" in (out / "outofview.md").read_text()

@@ -1,13 +1,13 @@
 """The out-of-view task measured: a phone owner walks out of the image and (maybe) back in.
 
     python -m trackfuse.experiments.outofview --out DIR [--seeds 2000000-2000004]
-        [--presets campus,crowd] [--frames 900] [--work DIR]
+        [--presets campus,crowd] [--frames 900] [--work DIR] [--infill pdr]
 
 (the defaults: ten 90 s scenes, about 5 minutes on one core)
 
 On simulated random-north test scenes (seeds >= 2000000, the test split's; each scene's phones
 get their own north, `trackfuse.sim.corpus.north_offset_deg`, as `simulate-corpus
---random-north`) the whole pipeline runs with phones and `--infill pdr`
+--random-north`) the whole pipeline runs with phones and `--infill pdr` (or `--infill`'s filler)
 (`trackfuse.run.build_pipeline` on det.txt, as `trackfuse.compare.run_config`), in three rows:
 
 - extension off: `PipelineConfig.extend_hidden=False` (no online extension; the offline
@@ -424,7 +424,7 @@ def scene_folders(ap: argparse.ArgumentParser, args: argparse.Namespace) -> tupl
 
 
 def run_scene(
-    work: Path, preset: str, seed: int, frames: int, lag_frames: int = 10
+    work: Path, preset: str, seed: int, frames: int, lag_frames: int = 10, infill: str = "pdr"
 ) -> dict[str, Any]:
     """Simulate one random-north scene (cached under `work`) and run and score every row
     (`lag_frames`: `PipelineConfig.lag_frames`, how late the per-frame results are final)."""
@@ -434,13 +434,14 @@ def run_scene(
     from trackfuse.run import build_pipeline, heading_camera
 
     scene, folder = scene_folder(work, preset, seed, frames)
-    out: dict[str, Any] = {"preset": preset, "seed": seed, "frames": frames, "rows": {}}
+    out: dict[str, Any] = {"preset": preset, "seed": seed, "frames": frames, "infill": infill,
+                           "rows": {}}  # fmt: skip
     for name, over in ROWS:
         seq = Sequence.open(folder)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                pipe = build_pipeline(seq, detector="file", infill="pdr", calibrate="off",
+                pipe = build_pipeline(seq, detector="file", infill=infill, calibrate="off",
                                       lag_frames=lag_frames,
                                       **over)  # fmt: skip
                 t0 = time.perf_counter()
@@ -615,7 +616,8 @@ def markdown(summ: dict[str, Any], scenes: list[dict[str, Any]], command: str) -
         "# Out of view: phone owners outside the image, and back\n",
         f"`{command}`\n",
         f"Scenes: {listing} ({scenes[0]['frames'] if scenes else 0} frames each, 10 Hz, "
-        f"random north), `--infill pdr`, phones on; {first['spells']} exits of phone owners "
+        f"random north), `--infill {scenes[0].get('infill', 'pdr') if scenes else 'pdr'}`, "
+        f"phones on; {first['spells']} exits of phone owners "
         f"from the image, {first['tracked_at_exit']} with a track on the person when they "
         f"left (row {names[0]!r}, online).\n",
     ]  # fmt: skip
@@ -766,6 +768,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="test seeds (>= 2000000), e.g. 2000000-2000002 or 2000000,2000005")  # fmt: skip
     ap.add_argument("--presets", default=",".join(PRESETS), help="campus and/or crowd")
     ap.add_argument("--frames", type=int, default=900, help="frames per scene (10 Hz)")
+    ap.add_argument("--infill", default="pdr",
+                    help="the gap filler of every row (`trackfuse track --infill`; default pdr)")  # fmt: skip
     ap.add_argument("--lag-frames", type=int, default=10,
                     help="frames each per-frame result waits before it is final (10 Hz frames; "
                          "a re-identification within the lag renames the frames still waiting)")  # fmt: skip
@@ -792,7 +796,7 @@ def main(argv: list[str] | None = None) -> int:
     for preset in presets:
         for seed in seeds:
             t0 = time.perf_counter()
-            scenes.append(run_scene(work, preset, seed, args.frames, args.lag_frames))
+            scenes.append(run_scene(work, preset, seed, args.frames, args.lag_frames, args.infill))
             print(f"{preset} {seed}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     summ = summarise(scenes)
     command = "python -m trackfuse.experiments.outofview " + " ".join(
