@@ -231,3 +231,25 @@ def test_track_scores_on_tracks(shipped):
     s = shipped.track_scores(tracks, tables, CAM, frame_rate=FPS)
     assert s.shape == (2, 1)
     assert s[0, 0] > 0 > s[1, 0]
+
+
+def test_train_takes_rows_from_extra_corpora(tmp_path):
+    """`train(..., extra_corpora=...)` adds the TUNE sequences of further corpora (here the
+    same sequence built at 1 Hz FTM) to the real training rows."""
+    from trackfuse.experiments import learned_match as X
+    from trackfuse.experiments import realtraj as rt
+
+    if not (rt.DATA / rt.SEQUENCES["TUD-Stadtmitte"]).is_dir():
+        pytest.skip("shared/data (MOTChallenge ground truth) absent")
+    models = ("uncalibrated-correlated",)
+    rt.build_sequence("TUD-Stadtmitte", tmp_path / "c3", models=models)
+    rt.build_sequence("TUD-Stadtmitte", tmp_path / "c1", models=models, ftm_rate_hz=1.0)
+    proto = X.TrainProtocol(presets=("campus",), n_sim=1, n_val=1, frames=100, models=models,
+                            epochs=20)  # fmt: skip
+    one = X.train(tmp_path / "c3", tmp_path / "a", proto, log=lambda _: None)
+    two = X.train(tmp_path / "c3", tmp_path / "b", proto, extra_corpora=[tmp_path / "c1"],
+                  log=lambda _: None)  # fmt: skip
+    rows_one, rows_two = one["fit"]["real-tune"]["rows"], two["fit"]["real-tune"]["rows"]
+    assert rows_one > 0 and rows_two > rows_one
+    meta = LM.LearnedMatch.load(two["weights"]).meta
+    assert meta["trained_on"]["real_corpora"] == 2

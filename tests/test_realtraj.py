@@ -47,6 +47,23 @@ def test_build_one_sequence(tmp_path):
         ).read_bytes()
 
 
+@pytest.mark.skipif(not HAVE, reason="shared/data (MOTChallenge ground truth) absent")
+def test_build_at_another_ftm_rate(tmp_path):
+    """`ftm_rate_hz` sets how often each phone ranges (the default is the simulator's 3 Hz)."""
+
+    def per_phone_rate(folder):
+        w = ds.Sequence.open(folder).wifi
+        ids = np.asarray(w.phone_ids)
+        t = np.asarray(w.t, float)
+        return np.median([(np.sum(ids == p) - 1) / np.ptp(t[ids == p]) for p in np.unique(ids)])
+
+    m = ("uncalibrated-correlated",)
+    base = rt.build_sequence("TUD-Stadtmitte", tmp_path / "3", models=m)[m[0]]
+    slow = rt.build_sequence("TUD-Stadtmitte", tmp_path / "1", models=m, ftm_rate_hz=1.0)[m[0]]
+    assert per_phone_rate(base) == pytest.approx(3.0, rel=0.15)
+    assert per_phone_rate(slow) == pytest.approx(1.0, rel=0.15)
+
+
 def test_path_overrides_restore():
     from trackfuse.association import phone_paths as pp
 

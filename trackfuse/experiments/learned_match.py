@@ -323,9 +323,11 @@ def train(
     out: str | Path,
     protocol: TrainProtocol = TrainProtocol(),
     *,
+    extra_corpora: Sequence[str | Path] = (),
     log: Callable[[str], None] = print,
 ) -> dict:
-    """Train on the simulator's train seeds and the corpus' TUNE sequences; write
+    """Train on the simulator's train seeds and the corpus' TUNE sequences (and those of
+    `extra_corpora`, e.g. the same sequences built at other FTM rates); write
     OUT/learned_match_weights.json and OUT/learned_match_train.json; returns the summary."""
     from trackfuse.experiments.realtraj import TUNE
 
@@ -340,6 +342,8 @@ def train(
     sim = _sim_streams("train", protocol.presets, protocol.n_sim, protocol.frames)
     log(f"simulated {len(sim)} training scenes: {time.monotonic() - t0:.0f} s")
     real = _real_streams(Path(corpus), TUNE, protocol.models) if corpus else []
+    for extra in extra_corpora:
+        real += _real_streams(Path(extra), TUNE, protocol.models)
     val = _sim_streams("val", protocol.presets, protocol.n_val, protocol.frames)
     for name, streams in (("sim-train", sim), ("real-tune", real), ("sim-val", val)):
         for st in streams:
@@ -364,7 +368,8 @@ def train(
                      "mean_llr_other": round(float(s[y <= 0.5].mean()), 3)}  # fmt: skip
     lm.meta = {
         "trained_on": {"sim_train_seeds": protocol.n_sim, "presets": list(protocol.presets),
-                       "real_tune": list(TUNE), "real_models": list(protocol.models)},
+                       "real_tune": list(TUNE), "real_models": list(protocol.models),
+                       "real_corpora": 1 + len(extra_corpora)},
         "fit": report,
         "parameters": lm.n_parameters,
         "protocol": dataclasses.asdict(protocol),
@@ -816,6 +821,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--corpus", default="/tmp/realtraj", help="real-trajectory corpus folder")
     p.add_argument("--train", action="store_true", help="train (sim train seeds + corpus TUNE)")
+    p.add_argument("--extra-corpus", nargs="+", default=[], metavar="DIR",
+                   help="with --train: further corpora whose TUNE sequences join the training "
+                        "rows (e.g. built with realtraj --ftm-rate-hz 1 and 10)")  # fmt: skip
     p.add_argument("--compare", action="store_true", help="compare on the corpus TEST split")
     p.add_argument("--cv", action="store_true",
                    help="choose the hidden size by leave-one-TUNE-sequence-out (no TEST)")  # fmt: skip
@@ -846,7 +854,10 @@ def main(argv: list[str] | None = None) -> int:
                        segment_s=a.segment_s)  # fmt: skip
     if a.train:
         res = train(
-            a.corpus, a.out, TrainProtocol(n_sim=a.n_sim, models=tuple(a.models), hidden=a.hidden)
+            a.corpus,
+            a.out,
+            TrainProtocol(n_sim=a.n_sim, models=tuple(a.models), hidden=a.hidden),
+            extra_corpora=a.extra_corpus,
         )
         weights = weights or res["weights"]
     if a.compare:

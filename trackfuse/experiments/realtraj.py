@@ -97,7 +97,9 @@ MODELS: tuple[str, ...] = ("calibrated-iid", "correlated", "uncalibrated-correla
 N_OWNERS = 5
 
 
-def _sensor_config():  # noqa: ANN202
+def _sensor_config(ftm_rate_hz: float | None = None):  # noqa: ANN202
+    """The phones' sensor model (`ftm_rate_hz`: FTM readings per second, None: the
+    simulator's 3 Hz)."""
     from trackfuse.sim.sensors import SensorConfig
 
     # FTM noise, NLOS and dropouts come from ftm_error instead (`build_sequence`): the
@@ -111,6 +113,7 @@ def _sensor_config():  # noqa: ANN202
         ftm_dropout_prob=0.0,
         ftm_outage_prob=0.0,
         clock_offset_max_s=0.2,
+        **({} if ftm_rate_hz is None else {"ftm_rate_hz": float(ftm_rate_hz)}),
     )
 
 
@@ -174,8 +177,10 @@ def build_sequence(
     seed: int = 0,
     data: Path = DATA,
     ftm_configs: Mapping[str, FtmErrorConfig] | None = None,
+    ftm_rate_hz: float | None = None,
 ) -> dict[str, Path]:
-    """Write OUT/<model>/<name>/ for each model; returns {model: folder}."""
+    """Write OUT/<model>/<name>/ for each model; returns {model: folder} (`ftm_rate_hz`: the
+    phones' FTM readings per second, default the simulator's 3 Hz)."""
     from trackfuse.sim.realdata import phones_for_tracks
     from trackfuse.sim.scene import phone_tables
 
@@ -191,7 +196,7 @@ def build_sequence(
     owners_gt = choose_owners(gt, info.frame_rate, rng)
     heights = {int(i): float(np.clip(rng.normal(1.7, 0.07), 1.5, 1.95)) for i in np.unique(gt.ids)}
     det = _detections(gt, heights, camera.fy, (w, h), info.seq_length, rng, DepthErrorConfig())
-    sensor = _sensor_config()
+    sensor = _sensor_config(ftm_rate_hz)
     base: dict[str, object] = {}
     for gid in owners_gt:
         base[f"phone_{gid}"] = phones_for_tracks(
@@ -240,13 +245,17 @@ def build_corpus(
     *,
     seed: int = 0,
     data: Path = DATA,
+    ftm_rate_hz: float | None = None,
 ) -> list[Path]:
-    """Build every sequence (default: all of `SEQUENCES` present under `data`)."""
+    """Build every sequence (default: all of `SEQUENCES` present under `data`; `ftm_rate_hz`
+    as `build_sequence`)."""
     outp = Path(out)
     names = [n for n in (names or SEQUENCES) if (data / SEQUENCES[n]).is_dir()]
     paths: list[Path] = []
     for n in names:
-        paths.extend(build_sequence(n, outp, models, seed=seed, data=data).values())
+        paths.extend(
+            build_sequence(n, outp, models, seed=seed, data=data, ftm_rate_hz=ftm_rate_hz).values()
+        )
     split = {"tune": [n for n in names if n in TUNE], "test": [n for n in names if n in TEST]}
     (outp / "split.json").write_text(json.dumps(split, indent=1) + "\n")
     return paths
@@ -632,6 +641,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--models", nargs="+", default=list(MODELS), choices=sorted(FTM_MODELS))
     p.add_argument("--sequences", nargs="+", default=None, choices=sorted(SEQUENCES))
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--ftm-rate-hz", type=float, default=None,
+                   help="FTM readings per second of the phones built (default 3)")  # fmt: skip
     p.add_argument("--rebuild", action="store_true", help="rebuild an existing corpus")
     p.add_argument("--evaluate", metavar="RUN", help="track + evaluate into RUN")
     p.add_argument("--split", default="tune", choices=("tune", "test", "all"))
@@ -658,7 +669,8 @@ def main(argv: list[str] | None = None) -> int:
     global CALIBRATE
     CALIBRATE = a.calibrate
     if a.rebuild or not (out / "split.json").is_file():
-        paths = build_corpus(out, a.sequences, a.models, seed=a.seed, data=Path(a.data))
+        paths = build_corpus(out, a.sequences, a.models, seed=a.seed, data=Path(a.data),
+                             ftm_rate_hz=a.ftm_rate_hz)  # fmt: skip
         print(f"wrote {len(paths)} sequence folders under {out}")
     if a.rescore:
         print(results_table(rescore(out, a.rescore)))
