@@ -102,3 +102,6 @@ def test_experiment_refuses_bad_arguments(tmp_path) -> None:  # noqa: ANN001
         fh.main(["--out", str(tmp_path), "--seeds", "1000000"])  # val seeds only with --tune
     with pytest.raises(SystemExit):
         fh.main(["--out", str(tmp_path), "--presets", "street"])
+    with pytest.raises(SystemExit):  # an unknown filler, before any scene is simulated
+        fh.main(["--out", str(tmp_path), "--infill", "pdrr"])
+    assert not (tmp_path / "scenes").exists()

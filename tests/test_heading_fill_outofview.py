@@ -37,6 +37,8 @@ def test_experiment_refuses_bad_arguments(tmp_path: Path) -> None:
         ov.main(["--out", str(tmp_path), "--presets", "street"])
     with pytest.raises(SystemExit):
         ov.main(["--out", str(tmp_path), "--lag-frames", "-1"])
+    with pytest.raises(SystemExit):
+        ov.main(["--out", str(tmp_path), "--infill", "nope"])
     with pytest.raises(SystemExit):  # val seeds only with --tune
         ov.main(["--out", str(tmp_path), "--seeds", "1000000"])
 

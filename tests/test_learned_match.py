@@ -252,4 +252,5 @@ def test_train_takes_rows_from_extra_corpora(tmp_path):
     rows_one, rows_two = one["fit"]["real-tune"]["rows"], two["fit"]["real-tune"]["rows"]
     assert rows_one > 0 and rows_two > rows_one
     meta = LM.LearnedMatch.load(two["weights"]).meta
-    assert meta["trained_on"]["real_corpora"] == 2
+    assert meta["trained_on"]["extra_corpora"] == ["c1"]
+    assert "extra_corpora" not in LM.LearnedMatch.load(one["weights"]).meta["trained_on"]

@@ -64,6 +64,15 @@ def test_build_at_another_ftm_rate(tmp_path):
     assert per_phone_rate(slow) == pytest.approx(1.0, rel=0.15)
 
 
+def test_ftm_rate_option_refuses_a_bad_rate_and_an_existing_corpus(tmp_path):
+    with pytest.raises(SystemExit):
+        rt.main(["--out", str(tmp_path / "c"), "--ftm-rate-hz", "0"])
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "split.json").write_text("{}")
+    with pytest.raises(SystemExit):  # would be ignored: the corpus is not rebuilt
+        rt.main(["--out", str(tmp_path / "c"), "--ftm-rate-hz", "1"])
+
+
 def test_path_overrides_restore():
     from trackfuse.association import phone_paths as pp
 

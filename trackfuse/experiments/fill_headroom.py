@@ -7,7 +7,8 @@
 on, about 4 minutes on one core for both fillers)
 
 Each scene runs through the whole pipeline (`trackfuse.run.build_pipeline` on det.txt, the
-defaults but for `--infill`), and its final tracks are scored (`trackfuse.compare.
+defaults but for `--infill`, with the simulator's camera as given: `calibrate="off"`, as
+`trackfuse.experiments.outofview`), and its final tracks are scored (`trackfuse.compare.
 evaluate_tracks`, combined over the scenes as TrackEval does) three ways:
 
 - **as filled**: the tracks as the pipeline wrote them;
@@ -25,9 +26,11 @@ the oracle rows can lose some recall there.)
 
 The interior gaps (between two detected frames of a track) are then broken down: by the
 track's phone over the gap (the person's own phone, another phone, none), by whether both
-ends are the same person, and by the gap's length, with the frames' IoU against the majority
-person's ground-truth box (frames where that person has none are left out). A gap whose two
-ends are different people is a wrong join: no filler can make its boxes right.
+ends are the same person, and by the gap's length, with the frames' IoU against the
+ground-truth box of the person at the gap's first end (frames where that person has none are
+left out). A gap whose two ends are different people is a wrong join: no filler can make its
+boxes right ("two people or unmatched" also holds the gaps with an end that matches nobody;
+a track holding a phone whose first end matches nobody counts as "another phone").
 
 Writes DIR/fill_headroom.md and DIR/fill_headroom.json (atomically). Scenes are cached
 under --work (default DIR/scenes).
@@ -233,6 +236,19 @@ def run_scene(folder: Path, infill: str) -> dict[str, Any]:
     return {"evals": evals, "gaps": recs, "seconds": secs}
 
 
+def _finite(v: Any) -> Any:  # noqa: ANN401
+    """`v` with every non-finite float (a split without boxes) as None, for strict JSON."""
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_finite(x) for x in v]
+    if isinstance(v, float | np.floating):
+        return float(v) if np.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
 def _f(v: Any) -> str:  # noqa: ANN401
     if v is None or (isinstance(v, float) and not np.isfinite(v)):
         return ""
@@ -275,6 +291,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--infill", nargs="+", default=["pdr", "ltrajdiff"],
                     help="fillers to run (`trackfuse track --infill`)")  # fmt: skip
     args = ap.parse_args(argv)
+    for inf in args.infill:
+        if inf.lower() not in ("linear", "kalman", "pdr", "ltrajdiff") and not Path(inf).is_file():
+            ap.error(f"--infill: expected linear, kalman, pdr, ltrajdiff or a checkpoint file, "
+                     f"got {inf!r}")  # fmt: skip
     folders, scenes = scene_folders(ap, args)
     compare: dict[str, dict[str, dict]] = {}
     gaps: dict[str, list] = {}
@@ -294,7 +314,8 @@ def main(argv: list[str] | None = None) -> int:
         sys.argv[1:] if argv is None else argv
     )
     args.out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(args.out / "fill_headroom.json", json.dumps(summary, indent=1) + "\n")
+    atomic_write_text(args.out / "fill_headroom.json",
+                      json.dumps(_finite(summary), indent=1, allow_nan=False) + "\n")  # fmt: skip
     atomic_write_text(args.out / "fill_headroom.md", markdown(summary, command) + "\n")
     print(markdown(summary, command))
     return 0

@@ -369,7 +369,8 @@ def train(
     lm.meta = {
         "trained_on": {"sim_train_seeds": protocol.n_sim, "presets": list(protocol.presets),
                        "real_tune": list(TUNE), "real_models": list(protocol.models),
-                       "real_corpora": 1 + len(extra_corpora)},
+                       **({"extra_corpora": [Path(c).name for c in extra_corpora]}
+                          if extra_corpora else {})},
         "fit": report,
         "parameters": lm.n_parameters,
         "protocol": dataclasses.asdict(protocol),

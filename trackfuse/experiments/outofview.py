@@ -417,6 +417,8 @@ def scene_folders(ap: argparse.ArgumentParser, args: argparse.Namespace) -> tupl
     presets = [p for p in args.presets.split(",") if p]
     if not presets or set(presets) - set(PRESETS):
         ap.error(f"--presets: expected some of {list(PRESETS)}, got {args.presets}")
+    if args.frames < 100:
+        ap.error(f"--frames must be at least 100, got {args.frames}")
     work = args.work or args.out / "scenes"
     work.mkdir(parents=True, exist_ok=True)
     folders = [scene_folder(work, p, s, args.frames)[1] for p in presets for s in seeds]
@@ -788,6 +790,12 @@ def main(argv: list[str] | None = None) -> int:
                  f"got {args.seeds}")  # fmt: skip
     if args.lag_frames < 0:
         ap.error(f"--lag-frames must be at least 0, got {args.lag_frames}")
+    if (
+        args.infill.lower() not in ("linear", "kalman", "pdr", "ltrajdiff")
+        and not Path(args.infill).is_file()
+    ):
+        ap.error(f"--infill: expected linear, kalman, pdr, ltrajdiff or a checkpoint file, "
+                 f"got {args.infill!r}")  # fmt: skip
     if args.frames < 100:
         ap.error(f"--frames must be at least 100, got {args.frames}")
     work = args.work or args.out / "scenes"

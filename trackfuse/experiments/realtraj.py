@@ -668,6 +668,11 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     global CALIBRATE
     CALIBRATE = a.calibrate
+    if a.ftm_rate_hz is not None:
+        if not 0.1 <= a.ftm_rate_hz <= 100.0:
+            p.error(f"--ftm-rate-hz must be in [0.1, 100], got {a.ftm_rate_hz}")
+        if (out / "split.json").is_file() and not a.rebuild:
+            p.error(f"--ftm-rate-hz builds a corpus, but {out} already holds one; give --rebuild")
     if a.rebuild or not (out / "split.json").is_file():
         paths = build_corpus(out, a.sequences, a.models, seed=a.seed, data=Path(a.data),
                              ftm_rate_hz=a.ftm_rate_hz)  # fmt: skip
