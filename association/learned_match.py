@@ -265,7 +265,7 @@ def window_features(
     n_read = fresh.sum(1)  # (P,)
     r_max = int(n_read.max(initial=0))
     use = n_read >= min_readings
-    if r_max >= min_readings and use.any():
+    if use.any():
         slot = np.arange(r_max)[None] < n_read[:, None]  # (P, R) real reading
         idx = np.zeros((p, r_max), np.int64)
         idx[slot] = np.nonzero(fresh)[1]  # each phone's fresh frames, in time order

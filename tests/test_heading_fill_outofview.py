@@ -51,3 +51,11 @@ def test_experiment_runs_another_filler(tmp_path: Path) -> None:
     doc = json.loads((out / "outofview.json").read_text())
     assert {sc["infill"] for sc in doc["scenes"]} == {"linear"}
     assert "`--infill linear`" in (out / "outofview.md").read_text()
+    # the filler is the one the rows ran with: PDR fills the same scene's gaps otherwise
+    pdr = tmp_path / "ov-pdr"
+    argv = ["--out", str(pdr), "--work", str(out / "scenes"), "--seeds", "2000000", "--presets",
+            "campus", "--frames", "120"]  # fmt: skip
+    assert ov.main(argv) == 0
+    other = json.loads((pdr / "outofview.json").read_text())
+    row = "extension + heading"
+    assert doc["summary"][row]["compare"] != other["summary"][row]["compare"]

@@ -282,7 +282,7 @@ def markdown(summary: dict[str, Any], command: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     from tqdm import tqdm
 
-    from trackfuse.experiments.outofview import add_scene_arguments, scene_folders
+    from trackfuse.experiments.outofview import add_scene_arguments, check_infill, scene_folders
     from trackfuse.metrics import combine
 
     ap = argparse.ArgumentParser(prog="python -m trackfuse.experiments.fill_headroom",
@@ -292,9 +292,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="fillers to run (`trackfuse track --infill`)")  # fmt: skip
     args = ap.parse_args(argv)
     for inf in args.infill:
-        if inf.lower() not in ("linear", "kalman", "pdr", "ltrajdiff") and not Path(inf).is_file():
-            ap.error(f"--infill: expected linear, kalman, pdr, ltrajdiff or a checkpoint file, "
-                     f"got {inf!r}")  # fmt: skip
+        check_infill(ap, inf)
     folders, scenes = scene_folders(ap, args)
     compare: dict[str, dict[str, dict]] = {}
     gaps: dict[str, list] = {}

@@ -70,6 +70,8 @@ __all__ = [
     "BINS_S",
     "ROWS",
     "add_scene_arguments",
+    "check_infill",
+    "check_scene_options",
     "exit_spells",
     "level_positions",
     "main",
@@ -404,21 +406,43 @@ def add_scene_arguments(ap: argparse.ArgumentParser, *, seeds: str = "2000000-20
                     help="allow val seeds (1000000-1999999), the split the defaults were chosen on")  # fmt: skip
 
 
+def check_scene_options(
+    ap: argparse.ArgumentParser, args: argparse.Namespace
+) -> tuple[list[int], list[str]]:
+    """(seeds, presets) of --seeds / --presets, checked with --tune and --frames; a bad one
+    exits through `ap.error` (test seeds only unless --tune, known presets, >= 100 frames)."""
+    from trackfuse.experiments.calibration import parse_seeds
+
+    presets = [p for p in args.presets.split(",") if p]
+    bad = sorted(set(presets) - set(PRESETS))
+    if bad or not presets:
+        ap.error(f"--presets: expected some of {list(PRESETS)} (still cameras), got {bad}")
+    seeds = parse_seeds(args.seeds)
+    lowest = 1_000_000 if args.tune else 2_000_000
+    if not seeds or min(seeds) < lowest:
+        ap.error(f"--seeds must be {'val or test' if args.tune else 'test'} seeds >= {lowest}, "
+                 f"got {args.seeds}")  # fmt: skip
+    if args.frames < 100:
+        ap.error(f"--frames must be at least 100, got {args.frames}")
+    return seeds, presets
+
+
+def check_infill(ap: argparse.ArgumentParser, spec: str) -> None:
+    """`ap.error` unless `spec` names a filler or a checkpoint file (`trackfuse.run.
+    resolve_infill`), before any scene is simulated."""
+    from trackfuse.run import resolve_infill
+
+    try:
+        resolve_infill(spec, None, True)
+    except FileNotFoundError as exc:
+        ap.error(str(exc))
+
+
 def scene_folders(ap: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list[Path], str]:
     """(folders, description) of the scenes `add_scene_arguments`' options name, written
     under --work once; a bad option exits through `ap.error` (test seeds only, unless
     --tune; known presets)."""
-    from trackfuse.experiments.calibration import parse_seeds
-
-    seeds = parse_seeds(args.seeds)
-    lowest = 1_000_000 if args.tune else 2_000_000
-    if not seeds or min(seeds) < lowest:
-        ap.error(f"--seeds must be seeds >= {lowest}, got {args.seeds}")
-    presets = [p for p in args.presets.split(",") if p]
-    if not presets or set(presets) - set(PRESETS):
-        ap.error(f"--presets: expected some of {list(PRESETS)}, got {args.presets}")
-    if args.frames < 100:
-        ap.error(f"--frames must be at least 100, got {args.frames}")
+    seeds, presets = check_scene_options(ap, args)
     work = args.work or args.out / "scenes"
     work.mkdir(parents=True, exist_ok=True)
     folders = [scene_folder(work, p, s, args.frames)[1] for p in presets for s in seeds]
@@ -758,7 +782,6 @@ def _json_ready(scenes: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from trackfuse.experiments.calibration import parse_seeds
 
     ap = argparse.ArgumentParser(
         prog="python -m trackfuse.experiments.outofview",
@@ -779,25 +802,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="allow val seeds (1000000-1999999): the split the relink thresholds "
                          "were picked on (figures to report come from test seeds)")  # fmt: skip
     args = ap.parse_args(argv)
-    presets = [p for p in args.presets.split(",") if p]
-    bad = sorted(set(presets) - set(PRESETS))
-    if bad or not presets:
-        ap.error(f"--presets: expected some of {list(PRESETS)} (still cameras), got {bad}")
-    seeds = parse_seeds(args.seeds)
-    lowest = 1_000_000 if args.tune else 2_000_000
-    if not seeds or min(seeds) < lowest:
-        ap.error(f"--seeds must be {'val or test' if args.tune else 'test'} seeds >= {lowest}, "
-                 f"got {args.seeds}")  # fmt: skip
+    seeds, presets = check_scene_options(ap, args)
     if args.lag_frames < 0:
         ap.error(f"--lag-frames must be at least 0, got {args.lag_frames}")
-    if (
-        args.infill.lower() not in ("linear", "kalman", "pdr", "ltrajdiff")
-        and not Path(args.infill).is_file()
-    ):
-        ap.error(f"--infill: expected linear, kalman, pdr, ltrajdiff or a checkpoint file, "
-                 f"got {args.infill!r}")  # fmt: skip
-    if args.frames < 100:
-        ap.error(f"--frames must be at least 100, got {args.frames}")
+    check_infill(ap, args.infill)
     work = args.work or args.out / "scenes"
     work.mkdir(parents=True, exist_ok=True)
     scenes = []
